@@ -1,0 +1,212 @@
+"""xarm_env: kinematics, gymnasium API, experts, determinism, masks, perturbations, data."""
+import json
+import math
+
+import mujoco
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import xarm_env
+from conftest import run_script
+
+
+@pytest.mark.parametrize("task", xarm_env.TASKS)
+def test_env_checker(task):
+    env = xarm_env.make_env(task)
+    check_env(env, skip_render_check=False)
+    env.close()
+
+
+def test_registered_with_gymnasium():
+    import gymnasium as gym
+    env = gym.make("XArm7-stack-v0", render_mode="rgb_array")
+    env.reset(seed=0)
+    assert env.render().shape == (64, 64, 3)
+    env.close()
+
+
+def _modified_dh_fk(q):
+    """UFACTORY's published modified-DH table for the xArm7 (a_{i-1}, d_i, alpha_{i-1}):
+    an independent parametrisation of the same robot."""
+    table = [(0, .267, 0), (0, 0, -90), (0, .293, 90), (.0525, 0, 90), (.0775, .3425, 90), (0, 0, 90), (.076, .097, -90)]
+    T = np.eye(4)
+    for (a, d, al), th in zip(table, q):
+        ca, sa, ct, st = math.cos(math.radians(al)), math.sin(math.radians(al)), math.cos(th), math.sin(th)
+        T = T @ np.array([[ct, -st, 0, a], [st * ca, ct * ca, -sa, -sa * d], [st * sa, ct * sa, ca, ca * d], [0, 0, 0, 1]])
+    return T[:3, 3] + T[:3, :3] @ np.array([0, 0, xarm_env.TCP_OFFSET])
+
+
+def test_forward_kinematics_matches_real_xarm7_and_mujoco():
+    env = xarm_env.make_env("pick_place")
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        q = rng.uniform(xarm_env.JOINT_RANGES[:, 0], xarm_env.JOINT_RANGES[:, 1]).clip(-3, 3)
+        p, R = xarm_env.forward_kinematics(q)
+        assert np.abs(p - _modified_dh_fk(q)).max() < 1e-3  # millimetre agreement with the real robot
+        env.data.qpos[env._arm_qadr] = q
+        mujoco.mj_forward(env.model, env.data)
+        assert np.allclose(p, env.data.site_xpos[env._tcp], atol=1e-9)
+        assert np.allclose(R, env.data.site_xmat[env._tcp].reshape(3, 3), atol=1e-9)
+    p, R = xarm_env.forward_kinematics(xarm_env.HOME_Q)
+    assert abs(p[0] - 0.40) < 0.005 and abs(p[2] - 0.23) < 0.005 and R[2, 2] < -0.99  # pointing down
+    with pytest.raises(ValueError, match="7 joint angles"):
+        xarm_env.forward_kinematics(np.zeros(6))
+
+
+def test_ik_tracks_targets_within_joint_limits():
+    env = xarm_env.make_env("stack")
+    env.reset(seed=0)
+    for _ in range(15):
+        env.step(np.array([1.0, 0.5, -1.0, 0.5, 1.0]))
+    q = env.state()[5:]
+    assert np.all(q >= xarm_env.JOINT_RANGES[:, 0] - 1e-6) and np.all(q <= xarm_env.JOINT_RANGES[:, 1] + 1e-6)
+    assert np.linalg.norm(env.state()[:3] - env._target_pos) < 0.01
+
+
+@pytest.mark.parametrize("task", xarm_env.TASKS)
+def test_expert_succeeds_on_held_out_seeds(task):
+    env = xarm_env.make_env(task)
+    wins = [xarm_env.run_expert(env, xarm_env.EVAL_SEED_OFFSET + 500 + i)[0] for i in range(3)]
+    assert all(wins), wins
+
+
+def test_success_cannot_be_fooled_by_lifting():
+    env = xarm_env.make_env("pick_place")
+    env.reset(seed=3)
+    expert = xarm_env.Expert(env)
+    # Run the expert only up to and including the lift (4 waypoints of the pick).
+    while expert.stage < 4:
+        env.step(expert.act())
+    p, _ = env.body_pose(f"block_{env.target_color}")
+    assert p[2] > 0.06 and not env.is_success()
+    # Holding it over the plate at placing height does not count either.
+    plate = env.model.body_pos[env.model.body("plate").id][:2]
+    for _ in range(30):
+        d = np.r_[plate, 0.034] - env._target_pos
+        env.step(np.r_[np.clip(d / xarm_env.MAX_DPOS, -1, 1), 0, 1])
+    assert not env.is_success()
+
+
+def test_determinism():
+    a, b = xarm_env.make_env("insert"), xarm_env.make_env("insert")
+    oa, _ = a.reset(seed=11)
+    ob, _ = b.reset(seed=11)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        act = rng.uniform(-1, 1, 5).astype(np.float32)
+        oa, *_ = a.step(act)
+        ob, *_ = b.step(act)
+    assert all(np.array_equal(oa[k], ob[k]) for k in ("base", "wrist", "state")) and oa["instruction"] == ob["instruction"]
+    oc, _ = a.reset(seed=12)
+    assert not np.array_equal(oc["state"], ob["state"]) or not np.array_equal(oc["base"], ob["base"])
+
+
+def test_masks_cover_the_manipulator_and_nothing_else():
+    env = xarm_env.make_env("drawer")
+    obs, info = env.reset(seed=0)
+    for _ in range(3):
+        obs, _, _, _, info = env.step(np.array([0.5, 0, -1.0, 0, 0], np.float32))
+    for cam in xarm_env.CAMERAS:
+        mask = info["masks"][cam]
+        assert mask.dtype == bool and mask.shape == (64, 64) and mask.any()
+        # Hide the robot: the pixels that change are the manipulator's.
+        saved = env.model.geom_rgba[env.robot_geoms].copy()
+        env.model.geom_rgba[env.robot_geoms, 3] = 0.0
+        hidden, _ = env._render_camera(cam)
+        env.model.geom_rgba[env.robot_geoms] = saved
+        shown, mask2 = env._render_camera(cam)
+        changed = np.abs(shown.astype(int) - hidden.astype(int)).sum(-1) > 0
+        assert np.array_equal(mask, mask2)
+        assert not (changed & ~mask).any(), "mask misses manipulator pixels"
+        assert (changed & mask).sum() >= 0.9 * mask.sum(), "mask covers pixels that are not the manipulator"
+
+
+@pytest.mark.parametrize("name", xarm_env.PERTURBATIONS)
+def test_each_perturbation_changes_what_it_names_and_nothing_else(name):
+    clean = xarm_env.make_env("pick_place")
+    pert = xarm_env.make_env("pick_place", perturbation=name, severity=1.0)
+    oc, _ = clean.reset(seed=5)
+    op, _ = pert.reset(seed=5)
+    objects = lambda env: np.concatenate([env.body_pose(f"block_{c}")[0] for c in xarm_env.COLORS]
+                                         + [env.model.body_pos[env.model.body("plate").id]])
+    same = {
+        "state": np.array_equal(oc["state"], op["state"]),
+        "objects": np.allclose(objects(clean), objects(pert)),
+        "base": np.array_equal(oc["base"], op["base"]),
+        "wrist": np.array_equal(oc["wrist"], op["wrist"]),
+        "instruction": oc["instruction"] == op["instruction"],
+    }
+    changes = {"camera": {"base"}, "robot": {"state", "base", "wrist"}, "language": {"instruction"},
+               "light": {"base", "wrist"}, "background": {"base", "wrist"}, "noise": {"base", "wrist"},
+               "layout": {"objects", "base", "wrist"}}[name]
+    for k, v in same.items():
+        assert v == (k not in changes), f"{name}: {k} {'unchanged' if v else 'changed'}"
+    if name == "language":
+        assert op["instruction"] not in {t.format(color=clean.target_color) for t in xarm_env.TEMPLATES["pick_place"]}
+    assert clean.target_color == pert.target_color
+
+
+def test_bad_actions_and_options():
+    env = xarm_env.make_env("pick_place")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="shape"):
+        env.step(np.zeros(4))
+    with pytest.raises(ValueError, match="NaN"):
+        env.step(np.array([0, np.nan, 0, 0, 0]))
+    with pytest.raises(ValueError, match="inf"):
+        env.step(np.array([0, 0, np.inf, 0, 0]))
+    before = env._target_pos.copy()
+    env.step(np.array([100.0, 0, 0, 0, 0]))  # clipped to one full step
+    assert np.isclose(env._target_pos[0] - before[0], xarm_env.MAX_DPOS)
+    with pytest.raises(ValueError, match="unknown task"):
+        xarm_env.make_env("juggle")
+    with pytest.raises(ValueError, match="unknown perturbation"):
+        xarm_env.make_env("stack", perturbation="earthquake")
+
+
+def test_demo_files_and_corruption(tiny_data, tmp_path):
+    info = json.load(open(tiny_data / "robot" / "info.json"))
+    assert info["episodes"] == 2 * len(xarm_env.TASKS)
+    eps = xarm_env.load_dataset(str(tiny_data / "robot"))
+    keys = {"observation.images.base", "observation.images.wrist", "observation.state", "action",
+            "episode_index", "frame_index", "timestamp", "task"}
+    assert keys <= set(eps[0]) and bool(eps[0]["success"])
+    T = len(eps[0]["action"])
+    assert eps[0]["observation.images.base"].shape == (T, 64, 64, 3) and eps[0]["observation.state"].shape == (T, 12)
+    assert "mean" in info["stats"]["action"]
+    bad = tmp_path / "episode_000000.npz"
+    bad.write_bytes(open(tiny_data / "robot" / "episode_000000.npz", "rb").read()[:500])
+    with pytest.raises(ValueError, match="episode_000000.npz"):
+        xarm_env.load_dataset(str(tmp_path))
+
+
+def test_ego_videos_have_hand_masks_and_no_actions(tiny_data):
+    eps = xarm_env.load_dataset(str(tiny_data / "ego"))
+    assert "action" not in eps[0]
+    f, m = eps[0]["observation.images.ego"], eps[0]["observation.masks.ego"]
+    assert f.shape[1:] == (64, 64, 3) and m.shape == f.shape[:3] and m.any()
+    assert json.load(open(tiny_data / "ego" / "info.json"))["fps"] != xarm_env.CONTROL_HZ
+
+
+def test_real_video_folder(tmp_path):
+    import cv2
+    w = cv2.VideoWriter(str(tmp_path / "clip.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), 30, (96, 96))
+    for i in range(10):
+        frame = np.zeros((96, 96, 3), np.uint8)
+        frame[:, i * 5:i * 5 + 20] = 200
+        w.write(frame)
+    w.release()
+    vids = xarm_env.load_video_folder(str(tmp_path))
+    assert len(vids) == 1 and vids[0][0].shape == (10, 64, 64, 3) and vids[0][1] is None
+    (tmp_path / "broken.mp4").write_bytes(b"not a video")
+    with pytest.raises(ValueError, match="broken.mp4"):
+        xarm_env.load_video_folder(str(tmp_path))
+    with pytest.raises(FileNotFoundError):
+        xarm_env.load_video_folder(str(tmp_path / "empty"))
+
+
+def test_check_command_json():
+    p = run_script("xarm_env.py", "--check", "--episodes", "1", "--tasks", "drawer", "--json")
+    out = json.loads(p.stdout.strip().splitlines()[-1])
+    assert out["success"] == {"drawer": 1.0} and out["step_ms"] > 0

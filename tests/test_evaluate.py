@@ -1,0 +1,87 @@
+"""evaluate.py: every option on tiny checkpoints, in subprocesses; the interval
+arithmetic; the latency harness."""
+import json
+import time
+
+
+import evaluate
+from conftest import run_script
+
+
+def test_wilson_interval():
+    lo, hi = evaluate.wilson_interval(5, 10)
+    assert abs(lo - 0.2366) < 1e-3 and abs(hi - 0.7634) < 1e-3
+    lo, hi = evaluate.wilson_interval(0, 20)
+    assert lo == 0 and abs(hi - 0.1611) < 1e-3
+    lo, hi = evaluate.wilson_interval(20, 20)
+    assert hi == 1 and abs(lo - 0.8389) < 1e-3
+
+
+def test_latency_harness_measures_what_it_says():
+    res = evaluate.measure_latency({"a": lambda: time.sleep(0.01), "b": lambda: time.sleep(0.03)}, n=10, warmup=2)
+    assert 9.5 < res["a"] < 15 and 29.5 < res["b"] < 36
+
+
+def _last_json(p):
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+def test_success_table_outputs_and_determinism(tiny_runs, tmp_path):
+    args = ["evaluate.py", "--runs", str(tiny_runs), "--episodes", "1", "--tasks", "pick_place", "--json"]
+    p = run_script(*args, "--out", str(tmp_path / "a"))
+    res = _last_json(p)
+    assert set(res) == {"fast", "joint", "lawa"} and set(res["lawa"]) == {"average", "pick_place"}
+    info = json.load(open(tmp_path / "a" / "eval_info.json"))
+    assert {"mode", "task", "seed", "success", "steps"} <= set(info["per_episode"][0])
+    assert info["per_episode"][0]["seed"] >= 1_000_000  # disjoint from training seeds
+    for f in ("results.md", "success.png"):
+        assert (tmp_path / "a" / f).exists()
+    import cv2
+    vids = list((tmp_path / "a" / "videos").glob("*.mp4"))
+    assert len(vids) == 3
+    cap = cv2.VideoCapture(str(vids[0]))
+    assert cap.read()[0] and cap.get(cv2.CAP_PROP_FRAME_COUNT) > 1
+    run_script(*args, "--out", str(tmp_path / "b"), "--videos", "0")
+    a = json.load(open(tmp_path / "a" / "eval_info.json"))["per_episode"]
+    b = json.load(open(tmp_path / "b" / "eval_info.json"))["per_episode"]
+    assert a == b
+
+
+def test_latency_option():
+    p = run_script("evaluate.py", "--latency", "--latency-chunks", "5", "--runs", "/nonexistent", "--json",
+                   "--out", "/tmp/lawa_latency_test")
+    res = _last_json(p)
+    assert set(res) == {"fast_ms", "joint_ms", "lawa_ms"} and all(v > 0 for v in res.values())
+
+
+def test_perturb_and_interventions(tiny_runs, tmp_path):
+    p = run_script("evaluate.py", "--runs", str(tiny_runs), "--episodes", "1", "--tasks", "drawer", "--modes",
+                   "fast,lawa", "--perturb", "camera,language", "--json", "--out", str(tmp_path))
+    res = _last_json(p)
+    assert set(res["lawa"]) == {"camera", "language", "total"}
+    for kind in ("gaussian", "shuffle"):
+        p = run_script("evaluate.py", "--runs", str(tiny_runs), "--episodes", "1", "--tasks", "drawer",
+                       "--latent-intervention", kind, "--json", "--out", str(tmp_path))
+        assert set(_last_json(p)) == {"unperturbed", kind}
+
+
+def test_imagine_and_tokenizer(tiny_runs, tiny_data, tmp_path):
+    p = run_script("evaluate.py", "--runs", str(tiny_runs), "--tasks", "pick_place", "--imagine", "--out", str(tmp_path))
+    assert (tmp_path / "imagine" / "imagine_pick_place.mp4").exists()
+    assert (tmp_path / "imagine" / "attention.png").exists()
+    p = run_script("evaluate.py", "--runs", str(tiny_runs), "--tokenizer", "--data", str(tiny_data), "--json",
+                   "--out", str(tmp_path))
+    res = _last_json(p)
+    assert {"l1_true", "l1_shuffled", "l1_copy", "mask_iou", "code_usage", "perplexity"} == set(res)
+
+
+def test_missing_and_corrupt_checkpoints(tmp_path):
+    p = run_script("evaluate.py", "--runs", str(tmp_path), check=False)
+    assert p.returncode == 1 and "no trained policy" in p.stderr.strip().splitlines()[-1]
+    (tmp_path / "lawa").mkdir()
+    (tmp_path / "lawa" / "ckpt.pt").write_bytes(b"garbage")
+    p = run_script("evaluate.py", "--runs", str(tmp_path), check=False)
+    last = p.stderr.strip().splitlines()[-1]
+    assert p.returncode == 1 and "corrupt" in last and "ckpt.pt" in last
+    p = run_script("evaluate.py", "--perturb", "earthquake", check=False)
+    assert p.returncode == 2 and "unknown perturbation" in p.stderr

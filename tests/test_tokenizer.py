@@ -1,0 +1,151 @@
+"""tokenizer.py: NSVQ, code refresh, causality of the forward decoder, the mask
+loss, speed alignment and rebalancing, and bad input."""
+import textwrap
+
+import numpy as np
+import pytest
+import torch
+
+import tokenizer as tok
+
+
+def tiny_cfg(**kw):
+    return tok.TokenizerConfig(**{**dict(dim=32, heads=2, decoder_layers=1, mask_dim=32), **kw})
+
+
+def test_nsvq_gradients_and_hard_codes():
+    torch.manual_seed(0)
+    q = tok.NSVQ(8, 4)
+    h = torch.randn(16, 4, requires_grad=True)
+    out, idx = q(h)
+    out.pow(2).sum().backward()
+    assert h.grad is not None and h.grad.abs().sum() > 0
+    assert q.codebook.grad is not None and q.codebook.grad[idx.unique()].abs().sum() > 0
+    assert not torch.allclose(out, q.codebook[idx])  # noise substitution, not the code itself
+    q.eval()
+    hard, idx2 = q(h)
+    assert torch.equal(hard, q.codebook[idx2])
+    d = torch.cdist(h, q.codebook)
+    assert torch.equal(idx2, d.argmin(-1))  # Eq. (1): nearest entry
+
+
+def test_refresh_replaces_dead_codes():
+    torch.manual_seed(0)
+    q = tok.NSVQ(8, 4, threshold=0.015)
+    q.codebook.data[1:] += 100.0  # only code 0 is ever nearest
+    before = q.codebook.detach().clone()
+    for _ in range(3):
+        q(torch.randn(64, 4))
+    assert q.usage[1:].sum() == 0
+    assert q.refresh() == 7
+    assert torch.equal(q.codebook[0], before[0]) and not torch.allclose(q.codebook[1:], before[1:])
+    assert q.usage.sum() == 0  # counts restart so refresh keeps working through training
+    q(torch.randn(256, 4))
+    assert (q.usage > 0).sum() > 1
+
+
+def test_forward_decoder_never_sees_the_target_frame():
+    torch.manual_seed(0)
+    m = tok.LatentActionTokenizer(tiny_cfg()).eval()
+    a = torch.rand(2, 5, 3, 64, 64)
+    b = a.clone()
+    b[:, 2:] = torch.rand(2, 3, 3, 64, 64)  # o_2 and everything later differ
+    latent = torch.randn(2, 4, 32)
+    Pa, Pb = m.patch_tokens(a), m.patch_tokens(b)
+    assert torch.equal(Pa[:, :2], Pb[:, :2])  # patch tokens are per frame: no look-ahead
+    ya, _ = m.decoder(a[:, 1], Pa[:, 1], latent)
+    yb, _ = m.decoder(b[:, 1], Pb[:, 1], latent)
+    assert torch.equal(ya, yb)
+    # ... while the latent itself does carry the transition: it changes with o_2.
+    assert not torch.allclose(m.transitions(a)[:, 1], m.transitions(b)[:, 1])
+
+
+def test_mask_loss_zero_for_perfect_prediction():
+    target = (torch.rand(3, 64, 64) > 0.7).float()
+    target[2] = 0  # a frame without the manipulator
+    logits = (target * 2 - 1) * 100
+    loss = tok.mask_loss(logits, torch.ones(3), target)
+    assert loss.max() < 1e-6
+    assert tok.mask_loss(-logits, torch.ones(3), target)[:2].min() > 1.0
+
+
+def test_training_losses_and_api():
+    torch.manual_seed(0)
+    for aux in ("mask", "flow", "none"):
+        m = tok.LatentActionTokenizer(tiny_cfg(aux=aux))
+        frames, masks = torch.rand(2, 5, 3, 64, 64), torch.rand(2, 5, 64, 64) > 0.5
+        loss, logs = m(frames, masks, torch.tensor([[1, 1, 0, 0], [1, 1, 1, 1]]))
+        loss.backward()
+        assert torch.isfinite(loss) and (logs["aux"] > 0) == (aux != "none")
+    m.eval()
+    idx, lat = m.encode(frames)
+    assert idx.shape == (2, 4, 4) and lat.shape == (2, 4, 4, 32) and torch.equal(lat, m.nsvq.codebook[idx])
+    nxt, mask = m.decode(frames[:, 0], lat[:, 0])
+    assert nxt.shape == (2, 3, 64, 64) and mask is None
+
+
+def _moving_square(speed, frames=40, n=6):
+    eps, masks = [], []
+    for e in range(n):
+        f = np.zeros((frames, 64, 64, 3), np.uint8)
+        m = np.zeros((frames, 64, 64), bool)
+        for t in range(frames):
+            x = int(4 + (e + t * speed) % 40)
+            f[t, 20:36, x:x + 16] = 255
+            m[t, 20:36, x:x + 16] = True
+        eps.append(f), masks.append(m)
+    return eps, masks
+
+
+def test_speed_alignment_and_rebalancing():
+    robot = tok.Source("robot", *_moving_square(2.0), is_robot=True)
+    ego = tok.Source("ego", *_moving_square(0.5, n=30))
+    tok.align_and_weight([robot, ego], robot_stride=2, robot_share=0.2)
+    assert robot.stride == 2 and 7 <= ego.stride <= 9, (robot.motion, ego.motion, ego.stride)
+    sampler = tok.ClipSampler([robot, ego], clip_frames=5, seed=0)
+    src = np.concatenate([sampler.sample(200)["source"].numpy() for _ in range(10)])
+    assert abs((src == 0).mean() - 0.2) < 0.03  # robot ~20% of samples, not its 6/36 share of the data
+
+
+def test_short_clips_are_padded_and_masked():
+    s = tok.Source("robot", [np.zeros((3, 64, 64, 3), np.uint8)], [np.zeros((3, 64, 64), bool)], stride=2,
+                   weight=1.0, is_robot=True)
+    frames, masks, valid = tok.ClipSampler([s], 5).clip(0, 0, 0)  # frames 0, 2, then padding
+    assert frames.shape == (5, 64, 64, 3) and valid.tolist() == [True, False, False, False]
+
+
+def test_bad_input(tmp_path):
+    m = tok.LatentActionTokenizer(tiny_cfg())
+    with pytest.raises(ValueError, match="frames must be"):
+        m.transitions(torch.rand(2, 5, 64, 64))
+    with pytest.raises(FileNotFoundError, match="no episode"):
+        tok.load_sources(str(tmp_path), str(tmp_path))
+    with pytest.raises(ValueError, match="no video sources"):
+        tok.align_and_weight([])
+    (tmp_path / "bad.mp4").write_bytes(b"\x00" * 100)
+    import xarm_env
+    with pytest.raises(ValueError, match="bad.mp4"):
+        xarm_env.load_video_folder(str(tmp_path))
+
+
+def test_dinov2_loading_path_with_a_stand_in(tmp_path):
+    """--encoder dinov2 loads from a local torch.hub directory; here a stand-in model."""
+    (tmp_path / "hubconf.py").write_text(textwrap.dedent('''
+        import torch
+        class Stub(torch.nn.Module):
+            embed_dim = 24
+            def __init__(self):
+                super().__init__()
+                self.p = torch.nn.Conv2d(3, 24, 14, 14)
+            def forward_features(self, x):
+                return {"x_norm_patchtokens": self.p(x).flatten(2).transpose(1, 2)}
+        def dinov2_vits14(**kw):
+            return Stub()
+    '''))
+    m = tok.LatentActionTokenizer(tiny_cfg(encoder="dinov2", dinov2_dir=str(tmp_path)))
+    loss, _ = m(torch.rand(1, 5, 3, 64, 64), torch.zeros(1, 5, 64, 64, dtype=torch.bool))
+    loss.backward()
+    assert all(p.grad is None for p in m.encoder.backbone.parameters())  # frozen
+    assert m.encoder.proj.weight.grad is not None
+    with pytest.raises(FileNotFoundError, match="dinov2"):
+        tok.LatentActionTokenizer(tiny_cfg(encoder="dinov2", dinov2_dir=str(tmp_path / "missing")))

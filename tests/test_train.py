@@ -1,0 +1,120 @@
+"""train.py: end-to-end runs per mode, resume equivalence, signals, NaN guard,
+DDP with two CPU processes, bad options."""
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import torch
+
+import train
+from conftest import ROOT, run_script
+
+
+def test_tiny_end_to_end_per_mode(tiny_runs):
+    for mode in ("fast", "joint", "lawa"):
+        d = tiny_runs / mode
+        for f in ("ckpt.pt", "config.json", "metrics.jsonl", "loss.png"):
+            assert (d / f).exists(), (mode, f)
+        state = torch.load(d / "ckpt.pt", weights_only=True)  # loads with weights_only
+        assert state["done"] and state["step"] == train.DEFAULT_STEPS["tiny"]["policy"]
+        cfg = json.load(open(d / "config.json"))
+        assert cfg["train"]["mode"] == mode and cfg["wam"]["mode"] == mode
+        rows = [json.loads(l) for l in open(d / "metrics.jsonl")]
+        assert rows and all(np.isfinite(r["loss"]) for r in rows)
+        if mode == "lawa":
+            assert "loss_latent" in rows[-1]
+        else:
+            assert "loss_latent" not in rows[-1] and "loss_video" in rows[-1]
+    for d in ("tokenizer", "video"):
+        assert (tiny_runs / d / "ckpt.pt").exists()
+    assert (tiny_runs / "tokenizer" / "preview.png").exists()
+    assert "stride" in json.load(open(tiny_runs / "tokenizer" / "config.json"))["sources"]["ego"]
+
+
+def _weights(path):
+    return torch.load(path, weights_only=True)["model"]
+
+
+def test_resume_gives_the_same_weights(tiny_data, tiny_runs, tmp_path):
+    common = ["train.py", "--mode", "fast", "--preset", "tiny", "--data", str(tiny_data), "--runs", str(tiny_runs),
+              "--steps", "8", "--ckpt-every", "100"]
+    run_script(*common, "--out", str(tmp_path / "straight"))
+    run_script(*common, "--out", str(tmp_path / "resumed"), "--stop-after", "3")
+    assert torch.load(tmp_path / "resumed" / "ckpt.pt", weights_only=True)["step"] == 3
+    run_script(*common, "--out", str(tmp_path / "resumed"))
+    a, b = _weights(tmp_path / "straight" / "ckpt.pt"), _weights(tmp_path / "resumed" / "ckpt.pt")
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    rows = [json.loads(l)["step"] for l in open(tmp_path / "resumed" / "metrics.jsonl")]
+    assert rows == sorted(set(rows))  # no duplicated rows after the resume
+
+
+def test_sigterm_checkpoints_and_resumes(tiny_data, tiny_runs, tmp_path):
+    out = tmp_path / "sig"
+    cmd = [sys.executable, "train.py", "--mode", "fast", "--preset", "tiny", "--data", str(tiny_data), "--runs",
+           str(tiny_runs), "--steps", "100000", "--out", str(out), "--log-every", "1"]
+    p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline = time.time() + 120
+    while not (out / "metrics.jsonl").exists() and time.time() < deadline:
+        time.sleep(0.2)
+    time.sleep(0.5)
+    p.send_signal(signal.SIGTERM)
+    assert p.wait(60) == 130
+    state = torch.load(out / "ckpt.pt", weights_only=True)
+    assert 0 < state["step"] < 100000 and not state["done"]
+    assert not list(out.glob("*.tmp"))  # nothing half-written
+
+
+def test_nan_loss_stops_and_keeps_the_last_good_checkpoint(tmp_path):
+    cfg = train.TrainConfig(out=str(tmp_path), ckpt_every=2, resume=False)
+    model = torch.nn.Linear(2, 1)
+    t = train.Trainer(cfg, model, str(tmp_path))
+    calls = {"n": 0}
+
+    def batch_fn(step, rng):
+        calls["n"] += 1
+        x = torch.ones(1, 2)
+        loss = model(x).sum() ** 2
+        return (loss * float("nan") if step >= 4 else loss), {}
+
+    with pytest.raises(FloatingPointError, match="last good checkpoint"):
+        t.fit(10, batch_fn, "nan test")
+    state = train.load_checkpoint(str(tmp_path / "ckpt.pt"))
+    assert state["step"] == 4 and all(torch.isfinite(v).all() for v in state["model"].values())
+
+
+def test_torchrun_two_cpu_processes(tiny_data, tiny_runs, tmp_path):
+    p = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port",
+                        "29517", "train.py", "--mode", "fast", "--preset", "tiny", "--data", str(tiny_data),
+                        "--runs", str(tiny_runs), "--out", str(tmp_path / "ddp")],
+                       cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert torch.load(tmp_path / "ddp" / "ckpt.pt", weights_only=True)["done"]
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--mode", "slow"], "unknown --mode"),
+    (["--data-fraction", "0"], "--data-fraction must be in (0, 1]"),
+    (["--data-fraction=1.5"], "--data-fraction must be in (0, 1]"),
+    (["--stage", "everything"], "unknown --stage"),
+])
+def test_bad_options_fail_with_one_clear_line(args, message):
+    p = run_script("train.py", *args, check=False)
+    assert p.returncode != 0 and message in p.stderr.strip().splitlines()[-1]
+
+
+def test_missing_tokenizer_where_it_cannot_be_trained(tmp_path):
+    p = run_script("train.py", "--mode", "lawa", "--preset", "tiny", "--data", str(tmp_path / "nothing"),
+                   "--runs", str(tmp_path / "runs"), "--episodes-per-task", "0", "--no-ego", check=False)
+    assert p.returncode == 1 and p.stderr.strip().splitlines()[-1].startswith("error:")
+
+
+def test_equals_syntax_and_data_fraction():
+    cfg = train.parse_config(["--mode=joint", "--data-fraction=0.1"])
+    assert cfg.mode == "joint" and cfg.data_fraction == 0.1
+    eps = [{"task": np.array([t])} for t in ["a"] * 10 + ["b"] * 20]
+    picked = train.select_demos(eps, 0.1)
+    assert [str(e["task"][0]) for e in picked] == ["a"] + ["b"] * 2

@@ -1,0 +1,184 @@
+"""wam.py: the structured mask, information flow, caching, flow matching."""
+
+import numpy as np
+import pytest
+import torch
+
+import wam
+import xarm_env
+
+VOCAB = xarm_env.instruction_vocabulary()
+
+
+def model(mode, **kw):
+    torch.manual_seed(0)
+    cfg = wam.WAMConfig(mode=mode, vocab=VOCAB, **{**dict(dim=32, heads=2, layers=2), **kw})
+    m = wam.WorldActionModel(cfg)
+    with torch.no_grad():  # zero-initialised outputs would make every test trivially pass
+        for p in m.parameters():
+            p.add_(0.05 * torch.randn_like(p))
+    return m.eval()
+
+
+def inputs(B=2, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    images = {"base": torch.rand(B, 3, 64, 64, generator=g), "wrist": torch.rand(B, 3, 64, 64, generator=g)}
+    return images, wam.WorldActionModel.words(model("fast"), ["open the drawer"] * B), torch.randn(B, 12, generator=g)
+
+
+def test_attention_mask_rules_in_every_mode():
+    groups = ["obs"] * 2 + ["video"] * 2 + ["latent"] * 2 + ["action"] * 2
+    G = {g: [i for i, x in enumerate(groups) if x == g] for g in wam.GROUPS}
+    expected_action = {"lawa": {"obs", "latent", "action"}, "fast": {"obs", "action"},
+                       "joint": {"obs", "video", "action"}}
+    for mode in wam.MODES:
+        M = wam.attention_mask(groups, mode)
+        assert M.shape == (8, 8) and M.dtype == torch.bool
+        rules = {"obs": {"obs"}, "video": {"obs", "video"}, "latent": {"obs", "latent"},
+                 "action": expected_action[mode]}
+        for r, cols in rules.items():
+            for c in wam.GROUPS:
+                assert bool(M[G[r]][:, G[c]].all()) == (c in cols) and bool(M[G[r]][:, G[c]].any()) == (c in cols), (mode, r, c)
+    with pytest.raises(ValueError, match="unknown mode"):
+        wam.attention_mask(groups, "slow")
+    with pytest.raises(ValueError, match="unknown token group"):
+        wam.attention_mask(["obs", "future"], "lawa")
+
+
+def _velocities(m, y, images, words, state, tau=0.6):
+    obs, ctx = m.observation_tokens(images, words, state)
+    segs = [("obs", obs)] + [(b, m.branch_tokens(b, y[b])) for b in wam.GROUPS[1:] if b in y]
+    taus = {b: torch.full((obs.shape[0],), tau) for b in y}
+    out, conds, _, _ = m.run(segs, ctx, taus)
+    return {b: m.branch_output(b, out[b], conds[b]) for b in y}
+
+
+def _branches(m, B=2, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    c = m.cfg
+    y = {"video": torch.randn(B, c.video_frames, c.frame_tokens, c.patch_dim, generator=g),
+         "action": torch.randn(B, c.horizon, c.action_dim, generator=g)}
+    if c.mode == "lawa":
+        y["latent"] = torch.randn(B, c.video_frames * c.latent_tokens, c.code_dim, generator=g)
+    return y
+
+
+@torch.no_grad()
+def test_no_future_video_leakage_and_latents_are_used():
+    images, words, state = inputs()
+    for mode in ("lawa", "fast"):
+        m = model(mode)
+        y = _branches(m)
+        v1 = _velocities(m, y, images, words, state)["action"]
+        y2 = dict(y, video=torch.randn_like(y["video"]))
+        v2 = _velocities(m, y2, images, words, state)["action"]
+        assert torch.equal(v1, v2), f"{mode}: action velocities depend on the future video"
+    m = model("lawa")
+    y = _branches(m)
+    v1 = _velocities(m, y, images, words, state)
+    v3 = _velocities(m, dict(y, latent=torch.randn_like(y["latent"])), images, words, state)
+    assert (v1["action"] - v3["action"]).abs().max() > 1e-4, "lawa's actions ignore the latent intention"
+    assert torch.equal(v1["video"], v3["video"])  # video cannot see the latents either
+    # Joint-WAM's actions do read the future video.
+    m = model("joint")
+    y = _branches(m)
+    assert not torch.allclose(_velocities(m, y, images, words, state)["action"],
+                              _velocities(m, dict(y, video=torch.randn_like(y["video"])), images, words, state)["action"])
+
+
+@torch.no_grad()
+def test_cached_equals_uncached():
+    images, words, state = inputs()
+    for mode in wam.MODES:
+        m = model(mode)
+        a = m.sample(images, words, state, use_cache=True, generator=torch.Generator().manual_seed(1))
+        b = m.sample(images, words, state, use_cache=False, generator=torch.Generator().manual_seed(1))
+        assert set(a) == set(b) == set(wam.INFER_BRANCHES[mode]) | ({"latent"} & set(a))
+        for k in a:
+            assert (a[k] - b[k]).abs().max() < 1e-5, (mode, k)
+        assert a["action"].abs().max() > 0
+
+
+def test_predict_action_chunk_api_and_hooks():
+    m = model("lawa")
+    obs = {"base": np.zeros((64, 64, 3), np.uint8), "wrist": np.zeros((64, 64, 3), np.uint8),
+           "state": np.zeros(12, np.float32)}
+    a, out = m.predict_action_chunk(obs, "open the drawer", return_all=True, generator=torch.Generator().manual_seed(0))
+    assert a.shape == (1, 8, 5) and np.all(np.abs(a) <= 1) and out["latent"].shape == (1, 4, 4, 32)
+    g = torch.Generator().manual_seed(0)
+    noisy = m.predict_action_chunk(obs, "open the drawer", generator=torch.Generator().manual_seed(0),
+                                   latent_hook=wam.gaussian_latent_hook(1.0, g))
+    shuffled = m.predict_action_chunk(obs, "open the drawer", generator=torch.Generator().manual_seed(0),
+                                      latent_hook=wam.shuffle_latent_hook(m.cfg, torch.Generator().manual_seed(0)))
+    assert not np.allclose(a, noisy) and not np.allclose(a, shuffled)
+    with pytest.raises(ValueError, match="obs\\['base'\\]"):
+        m.predict_action_chunk(dict(obs, base=np.zeros((32, 32, 3), np.uint8)), "open the drawer")
+
+
+def test_flow_matching_recovers_a_bimodal_action_distribution():
+    """Actions are +0.5 or -0.5 (all dims) with equal probability for the same
+    observation: flow matching must produce both modes, not their mean."""
+    torch.manual_seed(0)
+    m = wam.WorldActionModel(wam.WAMConfig(mode="fast", vocab=VOCAB, dim=32, heads=2, layers=2, horizon=2,
+                                           video_stride=2, denoise_steps=20))
+    opt = torch.optim.AdamW(m.parameters(), 3e-3)
+    B = 64
+    images, words, state = inputs(B)
+    for _ in range(400):
+        sign = torch.randint(0, 2, (B, 1, 1)).float() * 2 - 1
+        batch = {"base": images["base"], "wrist": images["wrist"], "words": words, "state": state,
+                 "action": 0.5 * sign.expand(B, 2, 5), "action_valid": torch.ones(B, 2, dtype=torch.bool)}
+        loss, _ = m(batch)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    m.eval()
+    a = m.sample(images, words, state, generator=torch.Generator().manual_seed(0))["action"]
+    mean = a.mean((1, 2))
+    assert 0.2 < (mean > 0).float().mean() < 0.8, "one mode only"
+    assert (mean.abs() - 0.5).abs().mean() < 0.15, "samples are not near +-0.5"
+
+
+def test_loss_falls_when_overfitting_one_batch():
+    torch.manual_seed(0)
+    m = wam.WorldActionModel(wam.WAMConfig(mode="lawa", vocab=VOCAB, dim=32, heads=2, layers=1))
+    images, words, state = inputs(8)
+    c = m.cfg
+    batch = {"base": images["base"], "wrist": images["wrist"], "words": words, "state": state,
+             "future": torch.rand(8, c.video_frames, 3, 64, 64), "future_valid": torch.ones(8, c.video_frames, dtype=torch.bool),
+             "latent": torch.randn(8, c.video_frames, c.latent_tokens, c.code_dim),
+             "latent_valid": torch.ones(8, c.video_frames, dtype=torch.bool),
+             "action": torch.rand(8, c.horizon, 5) * 2 - 1, "action_valid": torch.ones(8, c.horizon, dtype=torch.bool)}
+    opt = torch.optim.AdamW(m.parameters(), 3e-3)
+    losses = []
+    for i in range(150):
+        torch.manual_seed(i % 4)  # a few fixed noise draws: a batch that can be memorised
+        loss, logs = m(batch)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(loss.item())
+    assert set(logs) == {"loss_video", "loss_latent", "loss_action"}
+    assert np.mean(losses[-10:]) < 0.5 * np.mean(losses[:10])
+
+
+def test_padded_targets_are_masked():
+    """Padded targets carry no weight in the loss: an all-padded chunk gives exactly zero."""
+    m = model("fast")
+    images, words, state = inputs(2)
+    batch = {"base": images["base"], "wrist": images["wrist"], "words": words, "state": state,
+             "action": torch.rand(2, 8, 5), "action_valid": torch.zeros(2, 8, dtype=torch.bool)}
+    loss, logs = m(batch)
+    assert loss.item() == 0.0 and logs == {"loss_action": 0.0}
+    batch["action_valid"][:, :3] = True
+    loss, _ = m(batch)
+    assert loss.item() > 0
+
+
+def test_frozen_encoder_roundtrip():
+    cfg = wam.WAMConfig()
+    f = torch.rand(2, 3, 3, 64, 64)
+    z = wam.encode_frames(f, cfg)
+    assert z.shape == (2, 3, 16, 192)
+    pooled = torch.nn.functional.avg_pool2d(f.flatten(0, 1), 2).view(2, 3, 3, 32, 32)
+    assert torch.allclose(wam.decode_frames(z, cfg), pooled, atol=1e-6)

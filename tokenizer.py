@@ -1,0 +1,625 @@
+"""The latent action tokenizer (Method, "Latent Action Tokenizer",
+"Manipulation-centric Auxiliary Supervision", "Action-free Egocentric
+Pre-training", and the tokenizer loss of "Training Objective", Eq. (1)-(2)).
+
+    o_{t:t+H} --PatchEncoder--> patch tokens P_k          (B, T, N, D)
+              --SpatioTemporal--> F_k   (non-causal, factorised space/time)
+    F_k - F_{k-1} --compress--> h_k     (B, T-1, L, d_q)
+    h_k --NSVQ against codebook C (Eq. 1)--> l_k
+    (P_{k-1}, l_k) --ForwardDecoder--> o_k         (causal: never sees o_k)
+    (detached decoder tokens, l_k) --MaskDecoder--> manipulator / hand mask
+
+The data half of this file turns robot demos, egocentric clips and folders of
+real video into clips of H+1 frames with a per-source frame stride (motion-speed
+alignment) and weighted source sampling (robot ~20% of samples).
+"""
+import math
+import os
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+
+@dataclass
+class TokenizerConfig:
+    """Latent action tokenizer; defaults sized for a 2-core CPU."""
+    image_size: int = 64            # input frames are image_size^2 RGB
+    patch: int = 8                  # ViT patch size: N = (image_size/patch)^2 patch tokens
+    dim: int = 64                   # width d of encoder / decoder tokens
+    heads: int = 4                  # attention heads everywhere
+    encoder_layers: int = 1         # patch-encoder (DINOv2-shaped ViT) blocks
+    st_layers: int = 1              # factorised spatio-temporal blocks
+    decoder_layers: int = 2         # forward-decoder blocks
+    latent_tokens: int = 4          # L: compressed tokens per transition
+    code_dim: int = 32              # d_q: codebook entry width
+    codebook_size: int = 8          # K: codebook entries
+    clip_frames: int = 5            # H+1 frames per clip (H transitions)
+    robot_stride: int = 2           # frame stride of robot clips (10 Hz -> 5 Hz transitions)
+    encoder: str = "vit"            # vit (trained with the tokenizer) | dinov2 (frozen, local torch.hub)
+    dinov2_dir: str = ""            # local torch.hub directory holding DINOv2 (with --encoder dinov2)
+    aux: str = "mask"               # auxiliary head: mask | flow | none (Table 7)
+    perceptual: str = "ssim"        # perceptual term: ssim (no weights needed) | lpips (needs `lpips`)
+    lambda_perc: float = 0.5        # Eq. (2) weight of L_perc
+    lambda_mask: float = 1.0        # Eq. (2) weight of L_mask (or of the flow loss)
+    refresh_every: int = 100        # steps between dead-code refreshes (runs through training)
+    refresh_threshold: float = 0.015  # a code whose usage share falls below this is refreshed
+    mask_dim: int = 64              # width of the SAM-style mask decoder
+
+
+# ----------------------------------------------------------------------------
+# Building blocks
+# ----------------------------------------------------------------------------
+class Attention(nn.Module):
+    def __init__(self, dim, heads):
+        super().__init__()
+        self.heads = heads
+        self.q, self.kv, self.out = nn.Linear(dim, dim), nn.Linear(dim, 2 * dim), nn.Linear(dim, dim)
+
+    def forward(self, x, context=None):  # x (B, S, D), context (B, S', D)
+        B, S, D = x.shape
+        context = x if context is None else context
+        q = self.q(x).view(B, S, self.heads, -1).transpose(1, 2)            # (B, h, S, D/h)
+        k, v = self.kv(context).view(B, context.shape[1], 2, self.heads, -1).permute(2, 0, 3, 1, 4)
+        y = F.scaled_dot_product_attention(q, k, v)
+        return self.out(y.transpose(1, 2).reshape(B, S, D))
+
+
+class Block(nn.Module):
+    """Pre-norm transformer block."""
+
+    def __init__(self, dim, heads):
+        super().__init__()
+        self.n1, self.attn = nn.LayerNorm(dim), Attention(dim, heads)
+        self.n2 = nn.LayerNorm(dim)
+        self.mlp = nn.Sequential(nn.Linear(dim, 4 * dim), nn.GELU(), nn.Linear(4 * dim, dim))
+
+    def forward(self, x):
+        x = x + self.attn(self.n1(x))
+        return x + self.mlp(self.n2(x))
+
+
+class PatchEncoder(nn.Module):
+    """A ViT in DINOv2's shape: patch embedding, positions, transformer blocks."""
+
+    def __init__(self, cfg):
+        super().__init__()
+        n = (cfg.image_size // cfg.patch) ** 2
+        self.embed = nn.Conv2d(3, cfg.dim, cfg.patch, cfg.patch)
+        self.pos = nn.Parameter(torch.randn(1, n, cfg.dim) * 0.02)
+        self.blocks = nn.ModuleList(Block(cfg.dim, cfg.heads) for _ in range(cfg.encoder_layers))
+        self.norm = nn.LayerNorm(cfg.dim)
+
+    def forward(self, x):  # (B, 3, H, W) in [0, 1] -> (B, N, D)
+        x = self.embed(x * 2 - 1).flatten(2).transpose(1, 2) + self.pos
+        for b in self.blocks:
+            x = b(x)
+        return self.norm(x)
+
+
+class DINOv2Encoder(nn.Module):
+    """Frozen DINOv2 from a local torch.hub directory (no download), projected to D."""
+
+    def __init__(self, cfg):
+        super().__init__()
+        if not cfg.dinov2_dir or not os.path.isdir(cfg.dinov2_dir):
+            raise FileNotFoundError(f"--encoder dinov2 needs --dinov2-dir pointing at a local torch.hub "
+                                    f"directory with DINOv2 (hubconf.py); got {cfg.dinov2_dir!r}")
+        self.backbone = torch.hub.load(cfg.dinov2_dir, "dinov2_vits14", source="local")
+        self.backbone.requires_grad_(False).eval()
+        self.grid = cfg.image_size // cfg.patch
+        self.proj = nn.Linear(self.backbone.embed_dim, cfg.dim)
+        self.register_buffer("mean", torch.tensor([0.485, 0.456, 0.406]).view(1, 3, 1, 1))
+        self.register_buffer("std", torch.tensor([0.229, 0.224, 0.225]).view(1, 3, 1, 1))
+
+    def train(self, mode=True):  # the backbone stays in eval mode
+        super().train(mode)
+        self.backbone.eval()
+        return self
+
+    def forward(self, x):  # (B, 3, H, W) -> (B, N, D), same grid as the ViT path
+        x = F.interpolate(x, size=(14 * self.grid,) * 2, mode="bilinear", align_corners=False)
+        with torch.no_grad():
+            tokens = self.backbone.forward_features((x - self.mean) / self.std)["x_norm_patchtokens"]
+        return self.proj(tokens)
+
+
+class SpatioTemporalBlock(nn.Module):
+    """Factorised attention: within each frame, then across frames per patch (non-causal)."""
+
+    def __init__(self, dim, heads):
+        super().__init__()
+        self.spatial, self.temporal = Block(dim, heads), Block(dim, heads)
+
+    def forward(self, x):  # (B, T, N, D)
+        B, T, N, D = x.shape
+        x = self.spatial(x.reshape(B * T, N, D)).view(B, T, N, D)
+        x = self.temporal(x.transpose(1, 2).reshape(B * N, T, D)).view(B, N, T, D).transpose(1, 2)
+        return x
+
+
+# ----------------------------------------------------------------------------
+# Noise-substitution vector quantisation (Eq. 1, NSVQ) with code refresh
+# ----------------------------------------------------------------------------
+class NSVQ(nn.Module):
+    """Nearest-entry quantisation against a learnable codebook.
+
+    Training: l = h + ||h - e*|| / ||n|| * n with n ~ N(0, I), so gradients reach
+    both the encoder (through h) and the codebook (through ||h - e*||) with no
+    codebook loss. Eval: the hard code l = e*.
+    """
+
+    def __init__(self, num_codes, dim, threshold=0.015):
+        super().__init__()
+        self.codebook = nn.Parameter(torch.randn(num_codes, dim) * 0.5)
+        self.threshold = threshold
+        self.register_buffer("usage", torch.zeros(num_codes))
+        self._recent = None  # a batch of recent inputs: refreshed codes are drawn from it
+
+    def nearest(self, h):  # h (..., d_q) -> indices (...)
+        d = (h.pow(2).sum(-1, keepdim=True) - 2 * h @ self.codebook.t()
+             + self.codebook.pow(2).sum(-1))                               # Eq. (1): ||h - e_j||^2
+        return d.argmin(-1)
+
+    def forward(self, h):
+        idx = self.nearest(h)
+        q = self.codebook[idx]                                             # (..., d_q)
+        if not self.training:
+            return q, idx
+        with torch.no_grad():
+            self.usage += torch.bincount(idx.flatten(), minlength=len(self.usage)).float()
+            self._recent = h.detach().reshape(-1, h.shape[-1])
+        n = torch.randn_like(h)
+        err = (h - q).norm(dim=-1, keepdim=True)
+        return h + err / (n.norm(dim=-1, keepdim=True) + 1e-8) * n, idx
+
+    @torch.no_grad()
+    def refresh(self):
+        """Replace codes whose usage share fell below the threshold with recent
+        encoder outputs plus small noise. Returns how many were replaced."""
+        total = self.usage.sum()
+        if total == 0 or self._recent is None:
+            return 0
+        dead = (self.usage / total) < self.threshold
+        n_dead = int(dead.sum())
+        if n_dead:
+            pick = torch.randint(len(self._recent), (n_dead,), device=self._recent.device)
+            self.codebook.data[dead] = self._recent[pick] + 0.01 * torch.randn_like(self._recent[pick])
+        self.usage.zero_()
+        return n_dead
+
+
+def perplexity(indices, num_codes):
+    p = torch.bincount(indices.flatten(), minlength=num_codes).float()
+    p = p / p.sum().clamp(min=1)
+    return float(torch.exp(-(p * (p + 1e-10).log()).sum()))
+
+
+# ----------------------------------------------------------------------------
+# Decoders
+# ----------------------------------------------------------------------------
+class ForwardDecoder(nn.Module):
+    """Causal forward decoder: [patch tokens of o_{k-1}; projected l_k] -> o_k.
+    Predicts the change o_k - o_{k-1}, so copying needs no capacity."""
+
+    def __init__(self, cfg):
+        super().__init__()
+        self.cfg = cfg
+        self.latent_proj = nn.Linear(cfg.code_dim, cfg.dim)
+        self.latent_pos = nn.Parameter(torch.randn(1, cfg.latent_tokens, cfg.dim) * 0.02)
+        self.blocks = nn.ModuleList(Block(cfg.dim, cfg.heads) for _ in range(cfg.decoder_layers))
+        self.norm = nn.LayerNorm(cfg.dim)
+        self.head = nn.Linear(cfg.dim, cfg.patch * cfg.patch * 3)
+
+    def forward(self, prev_frame, prev_tokens, latent):
+        # prev_frame (B, 3, H, W), prev_tokens (B, N, D), latent (B, L, d_q)
+        N = prev_tokens.shape[1]
+        x = torch.cat([prev_tokens, self.latent_proj(latent) + self.latent_pos], 1)   # (B, N+L, D)
+        for b in self.blocks:
+            x = b(x)
+        tokens = self.norm(x[:, :N])                                                   # (B, N, D)
+        delta = unpatchify(self.head(tokens), self.cfg.patch, 3)
+        return (prev_frame + delta).clamp(0, 1), tokens
+
+
+class TwoWayBlock(nn.Module):
+    """SAM's two-way transformer block: prompt self-attention, prompt->image,
+    MLP, image->prompt cross attention."""
+
+    def __init__(self, dim, heads):
+        super().__init__()
+        self.self_attn, self.t2i, self.i2t = Attention(dim, heads), Attention(dim, heads), Attention(dim, heads)
+        self.n1, self.n2, self.n3, self.n4 = (nn.LayerNorm(dim) for _ in range(4))
+        self.mlp = nn.Sequential(nn.Linear(dim, 2 * dim), nn.GELU(), nn.Linear(2 * dim, dim))
+
+    def forward(self, tokens, image):
+        tokens = self.n1(tokens + self.self_attn(tokens))
+        tokens = self.n2(tokens + self.t2i(tokens, image))
+        tokens = self.n3(tokens + self.mlp(tokens))
+        image = self.n4(image + self.i2t(image, tokens))
+        return tokens, image
+
+
+class MaskDecoder(nn.Module):
+    """SAM-style decoder. Image tokens: the detached reconstruction tokens;
+    prompt: the projected latent action. Outputs per-pixel logits (1 channel for
+    the mask, 2 for optical flow) and, for masks, a predicted IoU."""
+
+    def __init__(self, cfg, out_channels=1):
+        super().__init__()
+        self.cfg, self.out_channels, m = cfg, out_channels, cfg.mask_dim
+        self.image_in = nn.Linear(cfg.dim, m)
+        self.image_pos = nn.Parameter(torch.randn(1, (cfg.image_size // cfg.patch) ** 2, m) * 0.02)
+        self.prompt_in = nn.Linear(cfg.code_dim, m)
+        self.output_tokens = nn.Parameter(torch.randn(1, 1 + out_channels, m) * 0.02)  # iou + one per channel
+        self.blocks = nn.ModuleList(TwoWayBlock(m, cfg.heads) for _ in range(2))
+        self.final = Attention(m, cfg.heads)
+        self.upscale = nn.Linear(m, cfg.patch * cfg.patch * 16)       # per patch: 16 features per pixel
+        self.hyper = nn.Sequential(nn.Linear(m, m), nn.GELU(), nn.Linear(m, 16))
+        self.iou_head = nn.Sequential(nn.Linear(m, m), nn.GELU(), nn.Linear(m, 1))
+
+    def forward(self, recon_tokens, latent):
+        # recon_tokens (B, N, D) detached by the caller, latent (B, L, d_q)
+        B = latent.shape[0]
+        image = self.image_in(recon_tokens) + self.image_pos
+        tokens = torch.cat([self.output_tokens.expand(B, -1, -1), self.prompt_in(latent)], 1)
+        for blk in self.blocks:
+            tokens, image = blk(tokens, image)
+        tokens = tokens + self.final(tokens, image)
+        pixels = unpatchify(self.upscale(image), self.cfg.patch, 16)                   # (B, 16, H, W)
+        weights = self.hyper(tokens[:, 1:1 + self.out_channels])                      # (B, C, 16)
+        logits = torch.einsum("bcf,bfhw->bchw", weights, pixels)
+        iou = torch.sigmoid(self.iou_head(tokens[:, 0])).squeeze(-1)
+        return logits, iou
+
+
+def patchify(x, p):  # (B, C, H, W) -> (B, N, p*p*C)
+    B, C, H, W = x.shape
+    x = x.view(B, C, H // p, p, W // p, p).permute(0, 2, 4, 3, 5, 1)
+    return x.reshape(B, (H // p) * (W // p), p * p * C)
+
+
+def unpatchify(x, p, C):  # (B, N, p*p*C) -> (B, C, H, W)
+    B, N, _ = x.shape
+    g = int(math.isqrt(N))
+    x = x.view(B, g, g, p, p, C).permute(0, 5, 1, 3, 2, 4)
+    return x.reshape(B, C, g * p, g * p)
+
+
+# ----------------------------------------------------------------------------
+# Losses: Eq. (2)
+# ----------------------------------------------------------------------------
+def _gaussian_window(size=5, sigma=1.2, channels=3, device=None):
+    g = torch.exp(-(torch.arange(size, device=device) - size // 2) ** 2 / (2 * sigma ** 2))
+    g = (g / g.sum())[:, None] @ (g / g.sum())[None, :]
+    return g.expand(channels, 1, size, size).contiguous()
+
+
+def ssim_loss(x, y, scales=2):
+    """1 - SSIM at several scales: a perceptual term that needs no downloaded
+    weights (LPIPS's ImageNet weights are not available offline)."""
+    loss, w = 0.0, _gaussian_window(device=x.device)
+    C1, C2 = 0.01 ** 2, 0.03 ** 2
+    for s in range(scales):
+        if s:
+            x, y = F.avg_pool2d(x, 2), F.avg_pool2d(y, 2)
+        mu_x, mu_y = F.conv2d(x, w, padding=2, groups=3), F.conv2d(y, w, padding=2, groups=3)
+        sxx = F.conv2d(x * x, w, padding=2, groups=3) - mu_x ** 2
+        syy = F.conv2d(y * y, w, padding=2, groups=3) - mu_y ** 2
+        sxy = F.conv2d(x * y, w, padding=2, groups=3) - mu_x * mu_y
+        ssim = ((2 * mu_x * mu_y + C1) * (2 * sxy + C2)) / ((mu_x ** 2 + mu_y ** 2 + C1) * (sxx + syy + C2))
+        loss = loss + (1 - ssim.mean(dim=(1, 2, 3)))
+    return loss / scales  # (B,)
+
+
+class LPIPSLoss(nn.Module):
+    """Real LPIPS where the `lpips` package and its weights are installed."""
+
+    def __init__(self):
+        super().__init__()
+        try:
+            import lpips
+        except ImportError as e:
+            raise ImportError("--perceptual lpips needs the `lpips` package and its weights; "
+                              "use --perceptual ssim offline") from e
+        self.net = lpips.LPIPS(net="alex").requires_grad_(False).eval()
+
+    def forward(self, x, y):
+        return self.net(x * 2 - 1, y * 2 - 1).flatten()
+
+
+def mask_loss(logits, pred_iou, target):
+    """L_mask = BCE + Dice + IoU-prediction MSE (SAM). Per sample: (B,).
+    logits (B, H, W), pred_iou (B,), target (B, H, W) in {0, 1}."""
+    bce = F.binary_cross_entropy_with_logits(logits, target, reduction="none").mean((1, 2))
+    p = torch.sigmoid(logits)
+    inter = (p * target).sum((1, 2))
+    dice = 1 - (2 * inter + 1) / (p.sum((1, 2)) + target.sum((1, 2)) + 1)
+    with torch.no_grad():
+        hard = (logits > 0).float()
+        i = (hard * target).sum((1, 2))
+        u = ((hard + target) > 0).float().sum((1, 2))
+        iou = torch.where(u > 0, i / u.clamp(min=1), torch.ones_like(u))
+    return bce + dice + (pred_iou - iou) ** 2
+
+
+def farneback_flow(prev, nxt):
+    """Optical-flow targets for the Flow ablation: (B, 2, H, W) in pixels / 4."""
+    import cv2
+    out = []
+    for a, b in zip(prev, nxt):
+        ga = cv2.cvtColor((a.permute(1, 2, 0).cpu().numpy() * 255).astype(np.uint8), cv2.COLOR_RGB2GRAY)
+        gb = cv2.cvtColor((b.permute(1, 2, 0).cpu().numpy() * 255).astype(np.uint8), cv2.COLOR_RGB2GRAY)
+        out.append(cv2.calcOpticalFlowFarneback(ga, gb, None, 0.5, 2, 9, 3, 5, 1.1, 0))
+    return torch.from_numpy(np.stack(out)).permute(0, 3, 1, 2).to(prev.device) / 4.0
+
+
+# ----------------------------------------------------------------------------
+# The tokenizer
+# ----------------------------------------------------------------------------
+class LatentActionTokenizer(nn.Module):
+    def __init__(self, cfg: TokenizerConfig):
+        super().__init__()
+        self.cfg = cfg
+        g = cfg.image_size // cfg.patch
+        if g % 4:
+            raise ValueError(f"image_size/patch must be a multiple of 4 (got {g}) to compress to L tokens")
+        self.encoder = DINOv2Encoder(cfg) if cfg.encoder == "dinov2" else PatchEncoder(cfg)
+        self.time_pos = nn.Parameter(torch.randn(1, cfg.clip_frames, 1, cfg.dim) * 0.02)
+        self.st_blocks = nn.ModuleList(SpatioTemporalBlock(cfg.dim, cfg.heads) for _ in range(cfg.st_layers))
+        # Spatial compression of F_k - F_{k-1}: grid g x g -> L tokens.
+        s = int(math.isqrt(cfg.latent_tokens))
+        if s * s != cfg.latent_tokens:
+            raise ValueError(f"latent_tokens must be a square number, got {cfg.latent_tokens}")
+        k = g // s
+        self.compress = nn.Sequential(nn.Conv2d(cfg.dim, cfg.dim, k // 2 if k > 1 else 1, k // 2 if k > 1 else 1),
+                                      nn.GELU(), nn.Conv2d(cfg.dim, cfg.code_dim, 2 if k > 1 else 1,
+                                                           2 if k > 1 else 1))
+        self.nsvq = NSVQ(cfg.codebook_size, cfg.code_dim, cfg.refresh_threshold)
+        self.decoder = ForwardDecoder(cfg)
+        self.aux = (MaskDecoder(cfg, 1) if cfg.aux == "mask" else MaskDecoder(cfg, 2) if cfg.aux == "flow"
+                    else None)
+        self.perc = LPIPSLoss() if cfg.perceptual == "lpips" else None
+
+    def patch_tokens(self, frames):  # (B, T, 3, H, W) -> (B, T, N, D), per frame, no temporal mixing
+        B, T = frames.shape[:2]
+        return self.encoder(frames.flatten(0, 1)).view(B, T, -1, self.cfg.dim)
+
+    def transitions(self, frames, patch_tokens=None):
+        """h_k for k = 1..T-1 from the spatio-temporal features: (B, T-1, L, d_q)."""
+        if frames.ndim != 5 or frames.shape[2] != 3 or frames.shape[-1] != self.cfg.image_size:
+            raise ValueError(f"frames must be (B, T, 3, {self.cfg.image_size}, {self.cfg.image_size}) "
+                             f"in [0, 1], got {tuple(frames.shape)}")
+        P = self.patch_tokens(frames) if patch_tokens is None else patch_tokens
+        B, T, N, D = P.shape
+        x = P + self.time_pos[:, :T]
+        for blk in self.st_blocks:
+            x = blk(x)                                                    # F_k  (B, T, N, D)
+        diff = (x[:, 1:] - x[:, :-1]).flatten(0, 1)                       # F_k - F_{k-1}
+        g = int(math.isqrt(N))
+        h = self.compress(diff.transpose(1, 2).reshape(-1, D, g, g))     # (B(T-1), d_q, s, s)
+        return h.flatten(2).transpose(1, 2).reshape(B, T - 1, self.cfg.latent_tokens, self.cfg.code_dim)
+
+    @torch.no_grad()
+    def encode(self, frames):
+        """frames (B, T, 3, H, W) in [0, 1] -> (code indices (B, T-1, L),
+        codebook embeddings l (B, T-1, L, d_q)): the latent-action targets."""
+        h = self.transitions(frames)
+        idx = self.nsvq.nearest(h)
+        return idx, self.nsvq.codebook[idx]
+
+    @torch.no_grad()
+    def decode(self, prev_frame, latent):
+        """(o_{k-1} (B, 3, H, W), l_k (B, L, d_q)) -> (o_k, mask probability or None)."""
+        pred, tokens = self.decoder(prev_frame, self.encoder(prev_frame), latent)
+        mask = None
+        if isinstance(self.aux, MaskDecoder) and self.aux.out_channels == 1:
+            mask = torch.sigmoid(self.aux(tokens, latent)[0][:, 0])
+        return pred, mask
+
+    def forward(self, frames, masks=None, valid=None):
+        """Training losses for a clip batch. frames (B, T, 3, H, W), masks
+        (B, T, H, W) or None, valid (B, T-1) marks real (unpadded) transitions."""
+        cfg = self.cfg
+        B, T = frames.shape[:2]
+        P = self.patch_tokens(frames)
+        h = self.transitions(frames, P)
+        latent, idx = self.nsvq(h)                                        # (B, T-1, L, d_q)
+        prev = frames[:, :-1].flatten(0, 1)
+        target = frames[:, 1:].flatten(0, 1)
+        pred, tokens = self.decoder(prev, P[:, :-1].flatten(0, 1), latent.flatten(0, 1))
+        valid = torch.ones(B, T - 1, device=frames.device) if valid is None else valid.float()
+        v = valid.flatten()
+        l1 = (pred - target).abs().mean((1, 2, 3))
+        perc = self.perc(pred, target) if self.perc is not None else ssim_loss(pred, target)
+        aux = torch.zeros_like(l1)
+        if self.aux is not None and self.aux.out_channels == 1 and masks is not None:
+            logits, iou = self.aux(tokens.detach(), latent.flatten(0, 1))
+            aux = mask_loss(logits[:, 0], iou, masks[:, 1:].flatten(0, 1).float())
+        elif self.aux is not None and self.aux.out_channels == 2:
+            logits, _ = self.aux(tokens.detach(), latent.flatten(0, 1))
+            aux = (logits - farneback_flow(prev, target)).abs().mean((1, 2, 3))
+        per = l1 + cfg.lambda_perc * perc + cfg.lambda_mask * aux        # Eq. (2), per transition
+        denom = v.sum().clamp(min=1)
+        loss = (per * v).sum() / denom
+        with torch.no_grad():
+            logs = {k: float((x * v).sum() / denom) for k, x in (("l1", l1), ("perc", perc), ("aux", aux))}
+        return loss, dict(logs, indices=idx)
+
+
+# ----------------------------------------------------------------------------
+# Data: clips with per-source stride (speed alignment) and weighted sampling
+# ----------------------------------------------------------------------------
+@dataclass
+class Source:
+    """Episodes of one video source: frames uint8 (T,H,W,3), masks bool (T,H,W) or None."""
+    name: str
+    episodes: list
+    masks: list
+    stride: int = 1
+    motion: float = float("nan")
+    weight: float = 0.0
+    is_robot: bool = False
+
+
+def motion_speed(episodes, masks, pairs=64, seed=0):
+    """Median per-frame motion (mean Farneback flow magnitude in pixels), over the
+    manipulator/hand mask where masks exist, over the whole frame otherwise."""
+    import cv2
+    rng = np.random.default_rng(seed)
+    vals = []
+    for _ in range(pairs):
+        e = int(rng.integers(len(episodes)))
+        frames = episodes[e]
+        if len(frames) < 2:
+            continue
+        k = int(rng.integers(1, len(frames)))
+        a = cv2.cvtColor(frames[k - 1], cv2.COLOR_RGB2GRAY)
+        b = cv2.cvtColor(frames[k], cv2.COLOR_RGB2GRAY)
+        mag = np.linalg.norm(cv2.calcOpticalFlowFarneback(a, b, None, 0.5, 2, 9, 3, 5, 1.1, 0), axis=-1)
+        region = None
+        if masks is not None and masks[e] is not None:
+            region = masks[e][k - 1] | masks[e][k]
+            region = cv2.dilate(region.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+        vals.append(float(mag[region].mean()) if region is not None and region.any() else float(mag.mean()))
+    if not vals:
+        raise ValueError("cannot measure motion speed: no episode has 2 or more frames")
+    return float(np.median(vals))
+
+
+def align_and_weight(sources, robot_stride=2, robot_share=0.2):
+    """Speed alignment: stride_s = round(robot_stride * motion_robot / motion_s), so one
+    transition covers about as much motion in every source. Rebalancing: robot sources
+    get `robot_share` of the expected samples, the rest split by their clip counts."""
+    if not sources:
+        raise ValueError("no video sources to train the tokenizer on")
+    robot = [s for s in sources if s.is_robot]
+    for s in sources:
+        if np.isnan(s.motion):
+            s.motion = motion_speed(s.episodes, s.masks)
+    ref = np.mean([s.motion for s in robot]) if robot else None
+    for s in sources:
+        s.stride = robot_stride if (s.is_robot or ref is None) else max(1, int(round(robot_stride * ref / s.motion)))
+    others = [s for s in sources if not s.is_robot]
+    share = robot_share if (robot and others) else (1.0 if robot else 0.0)
+    n_robot = sum(len(s.episodes) for s in robot)
+    n_other = sum(len(s.episodes) for s in others)
+    for s in robot:
+        s.weight = share * len(s.episodes) / n_robot
+    for s in others:
+        s.weight = (1 - share) * len(s.episodes) / n_other
+    return sources
+
+
+class ClipSampler:
+    """Samples clips of `clip_frames` frames at each source's stride; clips past an
+    episode's end are padded with its last frame and their transitions marked invalid."""
+
+    def __init__(self, sources, clip_frames, seed=0):
+        self.sources, self.T = sources, clip_frames
+        self.rng = np.random.default_rng(seed)
+        w = np.array([s.weight for s in sources], dtype=np.float64)
+        if w.sum() <= 0:
+            raise ValueError("source weights sum to zero")
+        self.p = w / w.sum()
+
+    def sample(self, batch):
+        frames, masks, valid, src = [], [], [], []
+        for _ in range(batch):
+            si = int(self.rng.choice(len(self.sources), p=self.p))
+            f, m, v = self.clip(si, *self._random_start(si))
+            frames.append(f), masks.append(m), valid.append(v), src.append(si)
+        return self._to_torch(frames, masks, valid, src)
+
+    def _random_start(self, si):
+        s = self.sources[si]
+        lengths = np.array([len(e) for e in s.episodes], dtype=np.float64)
+        e = int(self.rng.choice(len(lengths), p=lengths / lengths.sum()))
+        return e, int(self.rng.integers(len(s.episodes[e])))
+
+    def clip(self, si, e, start):
+        s = self.sources[si]
+        ep, mk = s.episodes[e], s.masks[e] if s.masks is not None else None
+        idx = start + s.stride * np.arange(self.T)
+        real = idx < len(ep)
+        idx = np.minimum(idx, len(ep) - 1)
+        H, W = ep.shape[1:3]
+        m = mk[idx] if mk is not None else np.zeros((self.T, H, W), bool)
+        return ep[idx], m, real[1:]
+
+    @staticmethod
+    def _to_torch(frames, masks, valid, src):
+        f = torch.from_numpy(np.stack(frames)).permute(0, 1, 4, 2, 3).float() / 255.0  # (B, T, 3, H, W)
+        return {"frames": f, "masks": torch.from_numpy(np.stack(masks)), "valid": torch.from_numpy(np.stack(valid)),
+                "source": torch.tensor(src)}
+
+
+def load_sources(robot_dir="data/robot", ego_dir="data/ego", video_dirs=(), split="train", val_fraction=0.1,
+                 ego_fraction=1.0, use_ego=True, camera="base"):
+    """Robot base-camera video (with manipulator masks), egocentric clips (hand masks)
+    and real-video folders as sources; the last `val_fraction` of each is held out."""
+    import xarm_env
+    sources = []
+
+    def split_eps(items):
+        n_val = max(1, int(round(len(items) * val_fraction))) if len(items) > 1 else 0
+        return items[:len(items) - n_val] if split == "train" else items[len(items) - n_val:]
+
+    robot = xarm_env.load_dataset(robot_dir)
+    robot = split_eps(robot)
+    sources.append(Source("robot", [e[f"observation.images.{camera}"] for e in robot],
+                          [e[f"observation.masks.{camera}"] for e in robot], is_robot=True))
+    if use_ego and ego_dir and ego_fraction > 0:
+        ego = split_eps(xarm_env.load_dataset(ego_dir))
+        ego = ego[:max(1, int(round(len(ego) * ego_fraction)))]
+        sources.append(Source("ego", [e["observation.images.ego"] for e in ego],
+                              [e["observation.masks.ego"] for e in ego]))
+    for d in video_dirs:
+        vids = split_eps(xarm_env.load_video_folder(d))
+        masks = [m for _, m in vids]
+        sources.append(Source(os.path.basename(os.path.normpath(d)), [f for f, _ in vids],
+                              masks if all(m is not None for m in masks) else None))
+    return [s for s in sources if s.episodes]
+
+
+# ----------------------------------------------------------------------------
+# Held-out evaluation (evaluate.py --tokenizer)
+# ----------------------------------------------------------------------------
+@torch.no_grad()
+def evaluate_tokenizer(model, sampler, batches=8, batch_size=32):
+    """Next-frame L1 with the true latent, with latents shuffled across the batch,
+    and copying the previous frame; mask IoU; code usage and perplexity."""
+    model.eval()
+    sums = {"l1_true": 0.0, "l1_shuffled": 0.0, "l1_copy": 0.0, "mask_iou": 0.0}
+    n, n_mask, all_idx = 0, 0, []
+    for _ in range(batches):
+        b = sampler.sample(batch_size)
+        frames, masks, valid = b["frames"], b["masks"], b["valid"].flatten()
+        idx, latent = model.encode(frames)
+        all_idx.append(idx)
+        prev, target = frames[:, :-1].flatten(0, 1)[valid], frames[:, 1:].flatten(0, 1)[valid]
+        lat = latent.flatten(0, 1)[valid]
+        tok = model.encoder(prev)
+        pred, rtok = model.decoder(prev, tok, lat)
+        perm = torch.randperm(len(lat))
+        pred_s, _ = model.decoder(prev, tok, lat[perm])
+        sums["l1_true"] += float((pred - target).abs().mean((1, 2, 3)).sum())
+        sums["l1_shuffled"] += float((pred_s - target).abs().mean((1, 2, 3)).sum())
+        sums["l1_copy"] += float((prev - target).abs().mean((1, 2, 3)).sum())
+        n += len(lat)
+        if isinstance(model.aux, MaskDecoder) and model.aux.out_channels == 1:
+            logits, _ = model.aux(rtok, lat)
+            hard, t = logits[:, 0] > 0, masks[:, 1:].flatten(0, 1)[valid]
+            u = (hard | t).sum((1, 2))
+            keep = u > 0
+            sums["mask_iou"] += float(((hard & t).sum((1, 2))[keep] / u[keep]).sum())
+            n_mask += int(keep.sum())
+    idx = torch.cat([i.flatten() for i in all_idx])
+    K = model.cfg.codebook_size
+    out = {k: v / max(n, 1) for k, v in sums.items() if k != "mask_iou"}
+    out["mask_iou"] = sums["mask_iou"] / n_mask if n_mask else float("nan")
+    out["code_usage"] = float((torch.bincount(idx, minlength=K) > 0).float().mean())
+    out["perplexity"] = perplexity(idx, K)
+    return out

@@ -1,0 +1,653 @@
+"""Training: the two-stage recipe of "Training Objective".
+
+  python train.py --stage tokenizer        # Eq. (2): latent action tokenizer on robot + ego video
+  python train.py --stage video            # video-expert pre-training on action-free video
+  python train.py --mode lawa              # everything missing, then the policy, Eq. (4)
+
+`python train.py --mode lawa` on a fresh clone collects demos (xarm_env), trains
+the tokenizer and the video expert if their checkpoints are missing, then the
+policy, writing runs/lawa/{ckpt.pt, config.json, metrics.jsonl, loss.png}.
+Runs resume from their checkpoint (--resume, on by default) and stop cleanly on
+SIGINT/SIGTERM. torchrun works too (DDP; gloo on CPU, nccl on GPU).
+"""
+import argparse
+import dataclasses
+import json
+import math
+import os
+import signal
+import sys
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+import tokenizer as tok
+import wam
+import xarm_env
+
+
+@dataclass
+class TrainConfig:
+    """One run of one stage."""
+    stage: str = "policy"           # tokenizer | video | policy
+    mode: str = "lawa"              # policy mode: fast | joint | lawa
+    preset: str = "default"         # default (CPU budget of the README) | tiny (tests)
+    steps: int = 0                  # training steps; 0 = the stage's default for the preset
+    batch_size: int = 32            # clips (tokenizer/video) or samples (policy) per step
+    lr: float = 1e-3                # AdamW peak learning rate (cosine decay, warm-up)
+    seed: int = 0                   # seeds weights, sampling and noise
+    device: str = "cpu"             # cpu | cuda
+    data_fraction: float = 1.0      # fraction of demos per task for the policy (few-shot: 0.1)
+    out: str = ""                   # run directory; default runs/<name>
+    runs: str = "runs"              # where runs live (tokenizer / video / policy)
+    resume: bool = True             # continue from <out>/ckpt.pt when it exists
+    data: str = "data"              # data root: <data>/robot, <data>/ego
+    video_dirs: str = ""            # extra real-video folders (comma-separated) for the tokenizer
+    episodes_per_task: int = 50     # demos collected per task when data/robot is missing
+    ego_episodes: int = 80          # egocentric clips generated when data/ego is missing
+    no_ego: bool = False            # robot video only (egocentric-pre-training ablation, Table 3)
+    ego_fraction: float = 1.0       # fraction of the ego clips used (Figure 6)
+    robot_share: float = 0.2        # share of robot clips among video samples (rebalancing)
+    aux: str = "mask"               # tokenizer auxiliary head: mask | flow | none (Table 7)
+    no_video_pretrain: bool = False  # start the policy's video expert from scratch
+    log_every: int = 25             # steps between metrics.jsonl rows
+    ckpt_every: int = 200           # steps between checkpoints
+    ema: float = 0.995              # EMA decay of the policy weights used for evaluation
+    augment: int = 4                # random-shift augmentation of policy images (pixels)
+    stop_after: int = 0             # stop (checkpointed, resumable) once this step is reached; 0 = never
+
+
+DEFAULT_STEPS = {"default": {"tokenizer": 1200, "video": 500, "policy": 4000},
+                 "tiny": {"tokenizer": 6, "video": 4, "policy": 6}}
+
+
+def model_configs(cfg, vocab):
+    """Tokenizer and WAM configs for the preset."""
+    t = tok.TokenizerConfig(aux=cfg.aux)
+    w = wam.WAMConfig(mode=cfg.mode, vocab=vocab)
+    if cfg.preset == "tiny":
+        t = dataclasses.replace(t, dim=32, heads=2, decoder_layers=1, mask_dim=32)
+        w = dataclasses.replace(w, dim=32, heads=2, layers=1, denoise_steps=2)
+    w = dataclasses.replace(w, latent_tokens=t.latent_tokens, code_dim=t.code_dim,
+                            video_stride=t.robot_stride, horizon=t.robot_stride * (t.clip_frames - 1))
+    return t, w
+
+
+def tokenizer_name(cfg):
+    return "tokenizer" + ("_noego" if cfg.no_ego else "") + ("" if cfg.aux == "mask" else f"_{cfg.aux}")
+
+
+def video_name(cfg):
+    return "video" + ("_noego" if cfg.no_ego else "")
+
+
+def run_dir(cfg):
+    if cfg.out:
+        return cfg.out
+    name = {"tokenizer": tokenizer_name(cfg), "video": video_name(cfg), "policy": cfg.mode}[cfg.stage]
+    return os.path.join(cfg.runs, name)
+
+
+# ----------------------------------------------------------------------------
+# Checkpoints, logging, signals
+# ----------------------------------------------------------------------------
+def save_atomic(obj, path):
+    tmp = path + ".tmp"
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path):
+    """A checkpoint written by this file; one clear error if missing or corrupt."""
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"checkpoint not found: {path}")
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:
+        raise ValueError(f"corrupt or unreadable checkpoint {path}: {e}") from None
+
+
+def write_json(path, obj):
+    if torch.distributed.is_initialized() and torch.distributed.get_rank() != 0:
+        return  # one writer per run
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        json.dump(obj, f, indent=2)
+    os.replace(tmp, path)
+
+
+class Interrupted(Exception):
+    """Training stopped early (signal or --stop-after) with a checkpoint to resume from."""
+
+    def __init__(self, by_signal):
+        super().__init__("interrupted")
+        self.by_signal = by_signal
+
+
+class StopFlag:
+    """SIGINT / SIGTERM set a flag; the loop checkpoints at the next step and exits."""
+
+    def __init__(self):
+        self.stop = False
+        self._old = {s: signal.signal(s, self._handler) for s in (signal.SIGINT, signal.SIGTERM)}
+
+    def _handler(self, signum, frame):
+        self.stop = True
+
+    def restore(self):
+        for s, h in self._old.items():
+            signal.signal(s, h)
+
+
+def lr_at(step, total, peak, warmup=100):
+    if step < warmup:
+        return peak * (step + 1) / warmup
+    return peak * (0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * (step - warmup) / max(1, total - warmup))))
+
+
+def plot_losses(metrics_path, png_path, keys):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    rows = [json.loads(l) for l in open(metrics_path)]
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    for k in keys:
+        pts = [(r["step"], r[k]) for r in rows if k in r]
+        if pts:
+            ax.plot(*zip(*pts), label=k)
+    ax.set_xlabel("step"), ax.set_ylabel("loss"), ax.set_yscale("log"), ax.legend(), ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(png_path + ".tmp.png", dpi=110)
+    os.replace(png_path + ".tmp.png", png_path)
+    plt.close(fig)
+
+
+def ddp_setup(cfg):
+    """torchrun sets WORLD_SIZE / RANK; returns (rank, world)."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world > 1 and not torch.distributed.is_initialized():
+        torch.distributed.init_process_group("nccl" if cfg.device.startswith("cuda") else "gloo")
+    return (torch.distributed.get_rank() if world > 1 else 0), world
+
+
+class Trainer:
+    """The loop shared by the three stages: AdamW, cosine LR, per-step seeding (so
+    a resumed run reproduces an uninterrupted one), NaN guard, atomic checkpoints."""
+
+    def __init__(self, cfg, model, out, extra_state=None, ema=None):
+        self.cfg, self.model, self.out = cfg, model, out
+        self.rank, self.world = ddp_setup(cfg)
+        # Some parameters are idle in some stages (e.g. the action expert in video
+        # pre-training), hence find_unused_parameters.
+        self.ddp = (torch.nn.parallel.DistributedDataParallel(model, find_unused_parameters=True)
+                    if self.world > 1 else model)
+        self.opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=cfg.lr,
+                                     weight_decay=0.01)
+        self.ema = ema
+        self.step = 0
+        self.interrupted = False
+        self.extra_state = extra_state or {}
+        os.makedirs(out, exist_ok=True)
+        self.ckpt = os.path.join(out, "ckpt.pt")
+        self.metrics = os.path.join(out, "metrics.jsonl")
+        if cfg.resume and os.path.exists(self.ckpt):
+            state = load_checkpoint(self.ckpt)
+            model.load_state_dict(state["model"])
+            self.opt.load_state_dict(state["optimizer"])
+            if ema is not None and "ema" in state:
+                ema.load_state_dict(state["ema"])
+            self.step = int(state["step"])
+            self._truncate_metrics()
+        elif self.rank == 0 and os.path.exists(self.metrics):
+            os.remove(self.metrics)
+
+    def _truncate_metrics(self):
+        """Drop metric rows written after the checkpoint we resume from."""
+        if os.path.exists(self.metrics) and self.rank == 0:
+            rows = [l for l in open(self.metrics) if json.loads(l)["step"] <= self.step]
+            with open(self.metrics + ".tmp", "w") as f:
+                f.writelines(rows)
+            os.replace(self.metrics + ".tmp", self.metrics)
+
+    def save(self, done=False):
+        if self.rank != 0:
+            return
+        state = {"model": self.model.state_dict(), "optimizer": self.opt.state_dict(), "step": self.step,
+                 "done": done, **self.extra_state}
+        if self.ema is not None:
+            state["ema"] = self.ema.state_dict()
+        save_atomic(state, self.ckpt)
+
+    def fit(self, total, batch_fn, desc, on_step=None):
+        """batch_fn(step, rng) -> loss, logs. Returns True when all steps ran."""
+        from tqdm import tqdm
+        cfg, stop = self.cfg, StopFlag()
+        bar = tqdm(total=total, initial=self.step, desc=desc, disable=self.rank != 0, dynamic_ncols=True)
+        t0, s0 = time.time(), self.step
+        try:
+            while self.step < total:
+                if stop.stop or (cfg.stop_after and self.step >= cfg.stop_after):
+                    self.save()
+                    print(f"\nstopped at step {self.step}; resume with the same command", file=sys.stderr)
+                    self.interrupted = stop.stop
+                    return False
+                # Per-step seeding: sampling and noise depend only on (seed, rank, step).
+                rng = np.random.default_rng([cfg.seed, self.rank, self.step])
+                torch.manual_seed(cfg.seed * 1_000_003 + self.rank * 7919 + self.step)
+                for g in self.opt.param_groups:
+                    g["lr"] = lr_at(self.step, total, cfg.lr)
+                self.model.train()
+                loss, logs = batch_fn(self.step, rng)
+                if not torch.isfinite(loss):
+                    raise FloatingPointError(
+                        f"loss is {float(loss)} at step {self.step}; stopped, last good checkpoint kept at {self.ckpt}")
+                self.opt.zero_grad(set_to_none=True)
+                loss.backward()
+                torch.nn.utils.clip_grad_norm_(self.model.parameters(), 1.0)
+                self.opt.step()
+                if self.ema is not None:
+                    self.ema.update(self.model)
+                self.step += 1
+                if on_step is not None:
+                    logs.update(on_step(self.step) or {})
+                sps = (self.step - s0) / max(time.time() - t0, 1e-6)
+                bar.set_postfix(loss=f"{loss.item():.4f}", **{k: f"{v:.3g}" for k, v in logs.items()
+                                                               if k in ("usage", "l1", "perplexity")},
+                                sps=f"{sps:.2f}")
+                bar.update(1)
+                if self.rank == 0 and (self.step % cfg.log_every == 0 or self.step == total):
+                    with open(self.metrics, "a") as f:
+                        f.write(json.dumps({"step": self.step, "loss": loss.item(), "lr": lr_at(self.step - 1, total, cfg.lr),
+                                            "steps_per_s": sps, **logs}) + "\n")
+                if self.step % cfg.ckpt_every == 0:
+                    self.save()
+            self.save(done=True)
+            return True
+        finally:
+            bar.close()
+            stop.restore()
+
+
+class EMA:
+    def __init__(self, model, decay):
+        self.decay = decay
+        self.shadow = {k: v.detach().clone() for k, v in model.state_dict().items()}
+
+    @torch.no_grad()
+    def update(self, model):
+        for k, v in model.state_dict().items():
+            if v.dtype.is_floating_point:
+                self.shadow[k].mul_(self.decay).add_(v.detach(), alpha=1 - self.decay)
+            else:
+                self.shadow[k].copy_(v)
+
+    def state_dict(self):
+        return self.shadow
+
+    def load_state_dict(self, sd):
+        for k in self.shadow:
+            self.shadow[k].copy_(sd[k])
+
+
+# ----------------------------------------------------------------------------
+# Data
+# ----------------------------------------------------------------------------
+def ensure_data(cfg):
+    robot, ego = os.path.join(cfg.data, "robot"), os.path.join(cfg.data, "ego")
+    rank, world = ddp_setup(cfg)
+    if rank != 0:  # rank 0 collects; the others wait for it
+        torch.distributed.barrier()
+        return robot, ego
+    if not os.path.exists(os.path.join(robot, "info.json")):
+        print(f"no demos in {robot}: collecting {cfg.episodes_per_task} per task", file=sys.stderr)
+        xarm_env.collect_demos(robot, cfg.episodes_per_task)
+    if not cfg.no_ego and not os.path.exists(os.path.join(ego, "info.json")):
+        print(f"no egocentric clips in {ego}: generating {cfg.ego_episodes}", file=sys.stderr)
+        xarm_env.collect_ego(ego, cfg.ego_episodes)
+    if world > 1:
+        torch.distributed.barrier()
+    return robot, ego
+
+
+def video_sources(cfg, clip_frames, robot_stride, split="train"):
+    robot, ego = ensure_data(cfg)
+    dirs = [d for d in cfg.video_dirs.split(",") if d]
+    sources = tok.load_sources(robot, ego, dirs, split=split, ego_fraction=cfg.ego_fraction, use_ego=not cfg.no_ego)
+    return tok.align_and_weight(sources, robot_stride, cfg.robot_share)
+
+
+# ----------------------------------------------------------------------------
+# Stage 1: the latent action tokenizer, Eq. (2)
+# ----------------------------------------------------------------------------
+def train_tokenizer(cfg):
+    tcfg, _ = model_configs(cfg, [])
+    out = run_dir(cfg)
+    steps = cfg.steps or DEFAULT_STEPS[cfg.preset]["tokenizer"]
+    sources = video_sources(cfg, tcfg.clip_frames, tcfg.robot_stride)
+    alignment = {s.name: {"stride": s.stride, "motion_px_per_frame": s.motion, "weight": s.weight,
+                          "episodes": len(s.episodes)} for s in sources}
+    print("speed alignment / rebalancing:", json.dumps(alignment), file=sys.stderr)
+    torch.manual_seed(cfg.seed)
+    model = tok.LatentActionTokenizer(tcfg).to(cfg.device)
+    os.makedirs(out, exist_ok=True)
+    write_json(os.path.join(out, "config.json"), {"train": asdict(cfg), "tokenizer": asdict(tcfg),
+                                                  "sources": alignment})
+    sampler = tok.ClipSampler(sources, tcfg.clip_frames)
+    trainer = Trainer(cfg, model, out, extra_state={"config": asdict(tcfg), "sources": json.dumps(alignment)})
+    bs = min(cfg.batch_size, 16) if cfg.preset == "default" else 4
+
+    def batch_fn(step, rng):
+        sampler.rng = rng
+        b = {k: v.to(cfg.device) for k, v in sampler.sample(bs).items()}
+        loss, logs = trainer.ddp(b["frames"], b["masks"], b["valid"])
+        idx = logs.pop("indices")
+        K = tcfg.codebook_size
+        logs["usage"] = float((torch.bincount(idx.flatten(), minlength=K) > 0).float().mean())
+        logs["perplexity"] = tok.perplexity(idx, K)
+        return loss, logs
+
+    def on_step(step):
+        if step % tcfg.refresh_every == 0:
+            n = model.nsvq.refresh()
+            if torch.distributed.is_initialized():  # every rank keeps rank 0's codebook
+                torch.distributed.broadcast(model.nsvq.codebook.data, 0)
+            return {"refreshed": n}
+
+    done = trainer.fit(steps, batch_fn, "tokenizer", on_step)
+    if not done:
+        raise Interrupted(trainer.interrupted)
+    if trainer.rank == 0:
+        plot_losses(trainer.metrics, os.path.join(out, "loss.png"), ["loss", "l1", "perc", "aux"])
+        tokenizer_preview(model, sources, os.path.join(out, "preview.png"))
+    return out
+
+
+@torch.no_grad()
+def tokenizer_preview(model, sources, path, n=6):
+    """Columns: clips from every source in turn. Rows: o_{k-1}, o_k, o_k decoded with
+    the true latent, with a latent shuffled across the batch, predicted and target masks."""
+    import cv2
+    model.eval()
+    sampler = tok.ClipSampler(sources, 2, seed=1)
+    picks = [sampler.clip(i % len(sources), *_start(sampler, i % len(sources))) for i in range(n)]
+    frames = torch.from_numpy(np.stack([p[0] for p in picks])).permute(0, 1, 4, 2, 3).float() / 255
+    masks = torch.from_numpy(np.stack([p[1] for p in picks]))
+    prev, target = frames[:, 0], frames[:, 1]
+    _, lat = model.encode(frames)
+    pred, mask = model.decode(prev, lat[:, 0])
+    pred_s, _ = model.decode(prev, lat[:, 0].roll(1, 0))
+    gray = lambda m: m.float()[:, None].expand(-1, 3, -1, -1)
+    rows = [prev, target, pred, pred_s] + ([gray(mask), gray(masks[:, 1])] if mask is not None else [])
+    grid = torch.cat([torch.cat(list(r), 2) for r in rows], 1)                       # (3, rows*H, n*W)
+    img = (grid.permute(1, 2, 0).numpy() * 255).astype(np.uint8)
+    img = cv2.resize(img, (img.shape[1] * 3, img.shape[0] * 3), interpolation=cv2.INTER_NEAREST)
+    cv2.imwrite(path + ".tmp.png", img[..., ::-1])
+    os.replace(path + ".tmp.png", path)
+
+
+def _start(sampler, si):
+    """A random clip start in source si that has a real next frame."""
+    for _ in range(100):
+        e, t = sampler._random_start(si)
+        if t + sampler.sources[si].stride < len(sampler.sources[si].episodes[e]):
+            return e, t
+    return e, 0
+
+
+def load_tokenizer(path):
+    state = load_checkpoint(path)
+    if not state.get("done", False):
+        raise ValueError(f"tokenizer checkpoint {path} is from an unfinished run; finish it with "
+                         f"python train.py --stage tokenizer")
+    model = tok.LatentActionTokenizer(tok.TokenizerConfig(**state["config"]))
+    model.load_state_dict(state["model"])
+    return model.eval()
+
+
+# ----------------------------------------------------------------------------
+# Stage 1b: video-expert pre-training on action-free video
+# ----------------------------------------------------------------------------
+def train_video(cfg):
+    vocab = xarm_env.instruction_vocabulary()
+    tcfg, wcfg = model_configs(cfg, vocab)
+    wcfg = dataclasses.replace(wcfg, mode="fast")  # only the video expert is trained here
+    out = run_dir(cfg)
+    steps = cfg.steps or DEFAULT_STEPS[cfg.preset]["video"]
+    sources = video_sources(cfg, wcfg.video_frames + 1, wcfg.video_stride)
+    torch.manual_seed(cfg.seed)
+    model = wam.WorldActionModel(wcfg).to(cfg.device)
+    os.makedirs(out, exist_ok=True)
+    write_json(os.path.join(out, "config.json"), {"train": asdict(cfg), "wam": asdict(wcfg)})
+    sampler = tok.ClipSampler(sources, wcfg.video_frames + 1)
+    trainer = Trainer(cfg, model, out, extra_state={"config": asdict(wcfg)})
+    bs = cfg.batch_size if cfg.preset == "default" else 4
+
+    def batch_fn(step, rng):
+        sampler.rng = rng
+        b = sampler.sample(bs)
+        f = b["frames"].to(cfg.device)
+        batch = {"base": f[:, 0], "words": torch.zeros(bs, 1, dtype=torch.long, device=cfg.device),
+                 "future": f[:, 1:], "future_valid": b["valid"].to(cfg.device)}
+        return trainer.ddp(batch)
+
+    done = trainer.fit(steps, batch_fn, "video pre-training")
+    if not done:
+        raise Interrupted(trainer.interrupted)
+    if trainer.rank == 0:
+        plot_losses(trainer.metrics, os.path.join(out, "loss.png"), ["loss", "loss_video"])
+    return out
+
+
+def load_video_expert(model, path):
+    """Copy the pre-trained video expert (its blocks, inputs and outputs) into a policy."""
+    state = load_checkpoint(path)["model"]
+    own = model.state_dict()
+    keep = {k: v for k, v in state.items() if (k.startswith("video_") or ".experts.video." in k
+                                               or k.startswith("time_mlp.video.")) and k in own
+            and own[k].shape == v.shape}
+    model.load_state_dict(keep, strict=False)
+    return len(keep)
+
+
+# ----------------------------------------------------------------------------
+# Stage 2: the policy, Eq. (4)
+# ----------------------------------------------------------------------------
+class PolicyData:
+    """Demos in memory with per-step samples (o_t, c, s_t, z_{t+1:t+H}, l_{t+1:t+H}, a_{t+1:t+H})."""
+
+    def __init__(self, episodes, wcfg, latents=None):
+        self.eps, self.cfg, self.latents = episodes, wcfg, latents
+        self.index = np.array([(e, t) for e, ep in enumerate(episodes) for t in range(len(ep["action"]))])
+
+    def sample(self, rng, batch, augment=0):
+        cfg = self.cfg
+        H, s = cfg.horizon, cfg.video_stride
+        picks = self.index[rng.integers(len(self.index), size=batch)]
+        out = {k: [] for k in ("base", "wrist", "state", "future", "future_valid", "action", "action_valid",
+                               "latent", "latent_valid", "instruction")}
+        for e, t in picks:
+            ep = self.eps[e]
+            T = len(ep["action"])
+            fut = t + s * np.arange(1, cfg.video_frames + 1)
+            out["base"].append(ep["observation.images.base"][t])
+            out["wrist"].append(ep["observation.images.wrist"][t])
+            out["state"].append(ep["observation.state"][t])
+            out["future"].append(ep["observation.images.base"][np.minimum(fut, T - 1)])
+            out["future_valid"].append(fut <= T - 1)
+            a = np.arange(t, t + H)
+            out["action"].append(ep["action"][np.minimum(a, T - 1)])
+            out["action_valid"].append(a <= T - 1)
+            if self.latents is not None:
+                out["latent"].append(self.latents[e][t])
+                out["latent_valid"].append(fut <= T - 1)
+            out["instruction"].append(str(ep["language_instruction"][0]))
+        to = lambda x, dt=torch.float32: torch.as_tensor(np.stack(x), dtype=dt)
+        base = to(out["base"]).permute(0, 3, 1, 2) / 255
+        wrist = to(out["wrist"]).permute(0, 3, 1, 2) / 255
+        future = to(out["future"]).permute(0, 1, 4, 2, 3) / 255
+        if augment:  # the same random shift for o_t and its future frames; its own for the wrist
+            base, future = random_shift(torch.cat([base[:, None], future], 1), augment, rng).split([1, cfg.video_frames], 1)
+            base = base[:, 0]
+            wrist = random_shift(wrist[:, None], augment, rng)[:, 0]
+        batch = {"base": base, "wrist": wrist, "state": to(out["state"]), "future": future,
+                 "future_valid": to(out["future_valid"], torch.bool), "action": to(out["action"]),
+                 "action_valid": to(out["action_valid"], torch.bool), "instruction": out["instruction"]}
+        if self.latents is not None:
+            batch["latent"] = to(out["latent"])
+            batch["latent_valid"] = to(out["latent_valid"], torch.bool)
+        return batch
+
+
+def random_shift(x, pad, rng):
+    """x (B, T, 3, H, W): pad by replication, crop back at a random offset per sample."""
+    B, T, C, H, W = x.shape
+    p = F.pad(x.flatten(1, 2), (pad,) * 4, mode="replicate").view(B, T, C, H + 2 * pad, W + 2 * pad)
+    off = rng.integers(0, 2 * pad + 1, size=(B, 2))
+    return torch.stack([p[i, :, :, oy:oy + H, ox:ox + W] for i, (oy, ox) in enumerate(off)])
+
+
+def select_demos(episodes, fraction):
+    """The first `fraction` of each task's demos (at least one per task)."""
+    if not 0 < fraction <= 1:
+        raise ValueError(f"--data-fraction must be in (0, 1], got {fraction}")
+    by_task = {}
+    for ep in episodes:
+        by_task.setdefault(str(ep["task"][0]), []).append(ep)
+    return [ep for eps in by_task.values() for ep in eps[:max(1, int(round(len(eps) * fraction)))]]
+
+
+@torch.no_grad()
+def latent_targets(tokenizer, episodes, wcfg, batch=256):
+    """l_{t+1:t+H} for every step: the frozen tokenizer's codebook embeddings of the
+    clip o_t, o_{t+s}, ..., o_{t+H} (clamped at the episode's end)."""
+    out = []
+    s, F_ = wcfg.video_stride, wcfg.video_frames
+    for ep in episodes:
+        frames = torch.as_tensor(ep["observation.images.base"]).permute(0, 3, 1, 2).float() / 255
+        T = len(ep["action"])
+        idx = np.minimum(np.arange(T)[:, None] + s * np.arange(F_ + 1)[None], len(frames) - 1)
+        lat = [tokenizer.encode(frames[torch.as_tensor(idx[i:i + batch])])[1] for i in range(0, T, batch)]
+        out.append(torch.cat(lat).numpy())                                            # (T, F, L, d_q)
+    return out
+
+
+def train_policy(cfg):
+    vocab = xarm_env.instruction_vocabulary()
+    tcfg, wcfg = model_configs(cfg, vocab)
+    out = run_dir(cfg)
+    steps = cfg.steps or DEFAULT_STEPS[cfg.preset]["policy"]
+    robot, _ = ensure_data(cfg)
+    episodes = select_demos(xarm_env.load_dataset(robot), cfg.data_fraction)
+    extra = {"config": asdict(wcfg), "train": json.dumps(asdict(cfg))}
+    latents = None
+    if cfg.mode == "lawa":
+        tpath = os.path.join(cfg.runs, tokenizer_name(cfg), "ckpt.pt")
+        if not (os.path.exists(tpath) and load_checkpoint(tpath).get("done")):
+            print(f"no finished tokenizer at {tpath}: training it first", file=sys.stderr)
+            train_tokenizer(dataclasses.replace(cfg, stage="tokenizer", out="", steps=0, resume=True))
+        tokenizer = load_tokenizer(tpath)
+        latents = latent_targets(tokenizer, episodes, wcfg)
+        extra["tokenizer"] = tpath
+    vpath = os.path.join(cfg.runs, video_name(cfg), "ckpt.pt")
+    if not cfg.no_video_pretrain and not (os.path.exists(vpath) and load_checkpoint(vpath).get("done")):
+        print(f"no finished video pre-training at {vpath}: running it first", file=sys.stderr)
+        train_video(dataclasses.replace(cfg, stage="video", out="", steps=0, resume=True))
+    torch.manual_seed(cfg.seed)
+    model = wam.WorldActionModel(wcfg).to(cfg.device)
+    if not cfg.no_video_pretrain:
+        n = load_video_expert(model, vpath)
+        print(f"video expert initialised from {vpath} ({n} tensors)", file=sys.stderr)
+    # Normalisation from the training demos.
+    states = np.concatenate([ep["observation.state"] for ep in episodes])
+    model.state_mean.copy_(torch.as_tensor(states.mean(0)))
+    model.state_std.copy_(torch.as_tensor(states.std(0) + 1e-3))
+    if latents is not None:
+        flat = np.concatenate([l.reshape(-1, wcfg.code_dim) for l in latents])
+        model.latent_mean.copy_(torch.as_tensor(flat.mean(0)))
+        model.latent_std.copy_(torch.as_tensor(flat.std(0) + 1e-3))
+    os.makedirs(out, exist_ok=True)
+    write_json(os.path.join(out, "config.json"), {"train": asdict(cfg), "wam": asdict(wcfg),
+                                                  "demos": len(episodes)})
+    data = PolicyData(episodes, wcfg, latents)
+    ema = EMA(model, cfg.ema)
+    trainer = Trainer(cfg, model, out, extra_state=extra, ema=ema)
+    bs = cfg.batch_size if cfg.preset == "default" else 4
+
+    def batch_fn(step, rng):
+        b = data.sample(rng, bs, cfg.augment)
+        b["words"] = model.words(b.pop("instruction"))
+        b = {k: v.to(cfg.device) for k, v in b.items()}
+        return trainer.ddp(b)
+
+    done = trainer.fit(steps, batch_fn, f"policy {cfg.mode}")
+    if not done:
+        raise Interrupted(trainer.interrupted)
+    if trainer.rank == 0:
+        plot_losses(trainer.metrics, os.path.join(out, "loss.png"), ["loss", "loss_video", "loss_latent", "loss_action"])
+    return out
+
+
+def load_policy(path, device="cpu"):
+    """A trained policy (EMA weights) from runs/<mode>/ckpt.pt."""
+    state = load_checkpoint(path)
+    try:
+        wcfg = wam.WAMConfig(**state["config"])
+        model = wam.WorldActionModel(wcfg)
+        model.load_state_dict(state.get("ema", state["model"]))
+    except (KeyError, TypeError, RuntimeError) as e:
+        raise ValueError(f"checkpoint {path} does not match this code's WAM config: {str(e).splitlines()[0]}") from None
+    return model.to(device).eval(), state
+
+
+# ----------------------------------------------------------------------------
+# Command line
+# ----------------------------------------------------------------------------
+def parse_config(argv=None):
+    """Every TrainConfig field as a flag (--data-fraction 0.1 or --data-fraction=0.1)."""
+    p = argparse.ArgumentParser(description="Train the LAWA tokenizer, video expert or policy.")
+    for f in dataclasses.fields(TrainConfig):
+        flag = "--" + f.name.replace("_", "-")
+        if f.type in (bool, "bool"):
+            p.add_argument(flag, action=argparse.BooleanOptionalAction, default=f.default)
+        else:
+            typ = {"int": int, "float": float, "str": str}.get(f.type, f.type) if isinstance(f.type, str) else f.type
+            p.add_argument(flag, type=typ, default=f.default)
+    a = p.parse_args(argv)
+    cfg = TrainConfig(**vars(a))
+    checks = [(cfg.stage in ("tokenizer", "video", "policy"), f"unknown --stage {cfg.stage!r}; choose tokenizer, video or policy"),
+              (cfg.mode in wam.MODES, f"unknown --mode {cfg.mode!r}; choose from {', '.join(wam.MODES)}"),
+              (0 < cfg.data_fraction <= 1, f"--data-fraction must be in (0, 1], got {cfg.data_fraction}"),
+              (0 < cfg.ego_fraction <= 1, f"--ego-fraction must be in (0, 1], got {cfg.ego_fraction}"),
+              (cfg.aux in ("mask", "flow", "none"), f"unknown --aux {cfg.aux!r}; choose mask, flow or none"),
+              (cfg.preset in DEFAULT_STEPS, f"unknown --preset {cfg.preset!r}; choose default or tiny"),
+              (cfg.steps >= 0, f"--steps must be >= 0, got {cfg.steps}"),
+              (cfg.device == "cpu" or torch.cuda.is_available(), f"--device {cfg.device} asked for, but CUDA is not available")]
+    for ok, msg in checks:
+        if not ok:
+            p.error(msg)
+    return cfg
+
+
+def main(argv=None):
+    cfg = parse_config(argv)
+    torch.set_num_threads(max(1, torch.get_num_threads()))
+    try:
+        fn = {"tokenizer": train_tokenizer, "video": train_video, "policy": train_policy}[cfg.stage]
+        out = fn(cfg)
+    except Interrupted as e:
+        return 130 if e.by_signal else 0
+    except (FileNotFoundError, ValueError, FloatingPointError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    finally:
+        if torch.distributed.is_initialized():
+            torch.distributed.destroy_process_group()
+    print(f"done: {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,472 @@
+"""The world action model: video, latent-action and action experts joined by one
+masked joint attention (Method, "Latent Action as Intention", "Multi-model Joint
+Attention"), trained with per-branch flow matching (Eq. 3-4), in three modes:
+
+  fast   Fast-WAM: trains video + action; at test time denoises actions only.
+  joint  Joint-WAM: actions may see the future video; denoises video + actions.
+  lawa   LAWA: trains video + latent + action; actions see the latent intention,
+         never the video; denoises latent + action with o_t's K/V cached.
+
+Token groups, in sequence order:
+  obs     clean current observation z_t (base + wrist, via a conv stem), language, proprio
+  video   noisy future-video latents z_{t+1:t+H}  (H/video_stride frames)
+  latent  noisy latent actions l_{t+1:t+H}        (H/video_stride transitions x L)
+  action  the noisy action chunk a_{t+1:t+H}
+"""
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+MODES = ("fast", "joint", "lawa")
+GROUPS = ("obs", "video", "latent", "action")
+# Column groups each row group may attend to (Method, "Multi-model Joint Attention").
+VISIBILITY = {
+    "fast": {"obs": {"obs"}, "video": {"obs", "video"}, "latent": {"obs", "latent"},
+             "action": {"obs", "action"}},
+    "joint": {"obs": {"obs"}, "video": {"obs", "video"}, "latent": {"obs", "latent"},
+              "action": {"obs", "video", "action"}},
+    "lawa": {"obs": {"obs"}, "video": {"obs", "video"}, "latent": {"obs", "latent"},
+             "action": {"obs", "latent", "action"}},
+}
+TRAIN_BRANCHES = {"fast": ("video", "action"), "joint": ("video", "action"), "lawa": ("video", "latent", "action")}
+INFER_BRANCHES = {"fast": ("action",), "joint": ("video", "action"), "lawa": ("latent", "action")}
+EXPERT_OF = {"obs": "video", "video": "video", "latent": "latent", "action": "action"}
+
+
+def attention_mask(groups, mode):
+    """Bool [S, S]: True where the row token may attend to the column token.
+    `groups` names each token's group (obs / video / latent / action)."""
+    if mode not in MODES:
+        raise ValueError(f"unknown mode {mode!r}; choose from {', '.join(MODES)}")
+    bad = set(groups) - set(GROUPS)
+    if bad:
+        raise ValueError(f"unknown token group(s) {sorted(bad)}; groups are {GROUPS}")
+    vis = torch.tensor([[c in VISIBILITY[mode][r] for c in GROUPS] for r in GROUPS])
+    g = torch.tensor([GROUPS.index(x) for x in groups])
+    return vis[g][:, g]
+
+
+@dataclass
+class WAMConfig:
+    """World action model; defaults sized for a 2-core CPU."""
+    mode: str = "lawa"              # fast | joint | lawa
+    image_size: int = 64            # camera frames are image_size^2 RGB
+    video_pool: int = 2             # frozen encoder: average-pool by this factor ...
+    video_patch: int = 8            # ... then patchify: (64/2/8)^2 = 16 tokens of 8*8*3 per frame
+    horizon: int = 8                # H: actions per chunk
+    video_stride: int = 2           # a future frame (and a latent transition) every 2 steps
+    latent_tokens: int = 4          # L: tokenizer tokens per transition
+    code_dim: int = 32              # d_q: tokenizer codebook width
+    dim: int = 96                   # token width of every expert
+    heads: int = 4                  # heads of the joint attention
+    layers: int = 4                 # joint layers (each expert has a block per layer)
+    state_dim: int = 12             # proprioception
+    action_dim: int = 5             # dx, dy, dz, dyaw, gripper
+    tau_shift_video: float = 5.0    # flow-time shift s for the video branch (Fast-WAM uses 5)
+    tau_shift_latent: float = 1.0   # ... latent branch
+    tau_shift_action: float = 1.0   # ... action branch
+    lambda_video: float = 1.0       # Eq. (4) weights
+    lambda_latent: float = 1.0
+    lambda_action: float = 1.0
+    denoise_steps: int = 10         # Euler steps at inference
+    vocab: list = field(default_factory=list)  # instruction words; 0 = <null>, 1 = <unk>
+
+    @property
+    def video_frames(self):
+        return self.horizon // self.video_stride
+
+    @property
+    def frame_tokens(self):
+        return (self.image_size // self.video_pool // self.video_patch) ** 2
+
+    @property
+    def patch_dim(self):
+        return self.video_patch ** 2 * 3
+
+
+def encode_frames(frames, cfg):
+    """The frozen image encoder for z: pixel patches of a 2x average-pooled frame,
+    in [-1, 1]. frames (B, T, 3, H, W) in [0, 1] -> (B, T, N, 8*8*3)."""
+    B, T = frames.shape[:2]
+    x = F.avg_pool2d(frames.flatten(0, 1) * 2 - 1, cfg.video_pool)
+    p = cfg.video_patch
+    C, H, W = x.shape[1:]
+    x = x.view(B * T, C, H // p, p, W // p, p).permute(0, 2, 4, 3, 5, 1).reshape(B, T, -1, p * p * C)
+    return x
+
+
+def decode_frames(z, cfg):
+    """Inverse of encode_frames (at the pooled resolution): (B, T, N, P) -> (B, T, 3, h, w) in [0, 1]."""
+    B, T, N, _ = z.shape
+    g, p = int(math.isqrt(N)), cfg.video_patch
+    x = z.reshape(B * T, g, g, p, p, 3).permute(0, 5, 1, 3, 2, 4).reshape(B, T, 3, g * p, g * p)
+    return ((x + 1) / 2).clamp(0, 1)
+
+
+def shifted_tau(u, shift):
+    """Flow time with shift s: tau = s u / (1 + (s - 1) u); tau = 1 is pure noise."""
+    return shift * u / (1 + (shift - 1) * u)
+
+
+def timestep_embedding(tau, dim):
+    half = dim // 2
+    freqs = torch.exp(-math.log(10000) * torch.arange(half, device=tau.device) / half)
+    args = 1000 * tau[:, None].float() * freqs[None]
+    return torch.cat([torch.cos(args), torch.sin(args)], -1)
+
+
+def modulate(x, shift, scale):
+    return x * (1 + scale) + shift
+
+
+class ExpertBlock(nn.Module):
+    """One expert's share of a joint layer: its own norms, Q/K/V, output
+    projection, MLP and adaLN-zero modulation from its conditioning."""
+
+    def __init__(self, dim):
+        super().__init__()
+        self.norm1 = nn.LayerNorm(dim, elementwise_affine=False)
+        self.qkv = nn.Linear(dim, 3 * dim)
+        self.proj = nn.Linear(dim, dim)
+        self.norm2 = nn.LayerNorm(dim, elementwise_affine=False)
+        self.mlp = nn.Sequential(nn.Linear(dim, 4 * dim), nn.GELU(approximate="tanh"), nn.Linear(4 * dim, dim))
+        self.ada = nn.Sequential(nn.SiLU(), nn.Linear(dim, 6 * dim))
+        nn.init.zeros_(self.ada[1].weight)
+        nn.init.zeros_(self.ada[1].bias)
+
+
+class JointLayer(nn.Module):
+    def __init__(self, dim, heads, experts):
+        super().__init__()
+        self.heads = heads
+        self.experts = nn.ModuleDict({e: ExpertBlock(dim) for e in experts})
+
+    def forward(self, x, spans, conds, mask, cache=None, need_weights=False):
+        """x (B, S, D); spans [(expert, start, end)] cover x; conds [(B, 1, D)] one per
+        span; mask (S, S_cache + S); cache (k, v) of earlier tokens, (B, h, S_c, D/h)."""
+        B, S, D = x.shape
+        h = self.heads
+        mods, qkv = [], []
+        for (e, a, b), c in zip(spans, conds):
+            blk = self.experts[e]
+            m = blk.ada(c).chunk(6, -1)  # shift/scale/gate for attention and MLP, (B, 1, D) each
+            mods.append(m)
+            qkv.append(blk.qkv(modulate(blk.norm1(x[:, a:b]), m[0], m[1])))
+        q, k, v = torch.cat(qkv, 1).view(B, S, 3, h, D // h).permute(2, 0, 3, 1, 4)  # (B, h, S, D/h)
+        new_kv = (k, v)
+        if cache is not None:
+            k, v = torch.cat([cache[0], k], 2), torch.cat([cache[1], v], 2)
+        if need_weights:
+            logits = (q @ k.transpose(-1, -2)) / math.sqrt(D // h)
+            weights = logits.masked_fill(~mask, float("-inf")).softmax(-1)        # (B, h, S, S_k)
+            y = weights @ v
+        else:
+            weights = None
+            y = F.scaled_dot_product_attention(q, k, v, attn_mask=mask)
+        y = y.transpose(1, 2).reshape(B, S, D)
+        out = []
+        for (e, a, b), m in zip(spans, mods):
+            blk = self.experts[e]
+            xs = x[:, a:b] + m[2] * blk.proj(y[:, a:b])
+            out.append(xs + m[5] * blk.mlp(modulate(blk.norm2(xs), m[3], m[4])))
+        return torch.cat(out, 1), new_kv, weights
+
+
+class ObservationStem(nn.Module):
+    """The clean current frame at full resolution: stride-2 convolutions down to the
+    frame_tokens grid (64x64 -> 4x4 = 16 tokens). The frozen 2x-pooled patches of z
+    leave a 4 cm block 2-3 pixels wide, too little for cm-level control."""
+
+    def __init__(self, dim, image_size, grid):
+        super().__init__()
+        n = int(round(math.log2(image_size // grid)))
+        chans = [3] + [min(dim, 32 * 2 ** i) for i in range(n - 1)] + [dim]
+        layers = []
+        for i in range(n):
+            layers += [nn.Conv2d(chans[i], chans[i + 1], 3, 2, 1)] + ([nn.GELU()] if i < n - 1 else [])
+        self.net = nn.Sequential(*layers)
+
+    def forward(self, x):  # (B, 3, H, W) in [0, 1] -> (B, grid^2, D)
+        return self.net(x * 2 - 1).flatten(2).transpose(1, 2)
+
+
+class FinalLayer(nn.Module):
+    def __init__(self, dim, out_dim):
+        super().__init__()
+        self.norm = nn.LayerNorm(dim, elementwise_affine=False)
+        self.ada = nn.Sequential(nn.SiLU(), nn.Linear(dim, 2 * dim))
+        self.out = nn.Linear(dim, out_dim)
+        for p in (self.ada[1].weight, self.ada[1].bias, self.out.weight, self.out.bias):
+            nn.init.zeros_(p)
+
+    def forward(self, x, cond):
+        shift, scale = self.ada(cond).chunk(2, -1)
+        return self.out(modulate(self.norm(x), shift, scale))
+
+
+class WorldActionModel(nn.Module):
+    def __init__(self, cfg: WAMConfig):
+        super().__init__()
+        if cfg.mode not in MODES:
+            raise ValueError(f"unknown mode {cfg.mode!r}; choose from {', '.join(MODES)}")
+        self.cfg = cfg
+        D = cfg.dim
+        self.experts = ("video", "latent", "action") if cfg.mode == "lawa" else ("video", "action")
+        # Video expert inputs: frozen-encoder patches of o_t (obs) and z_{t+k} (video).
+        self.video_in = nn.Linear(cfg.patch_dim, D)
+        grid = int(math.isqrt(cfg.frame_tokens))
+        self.video_obs_stem = nn.ModuleDict({c: ObservationStem(D, cfg.image_size, grid) for c in ("base", "wrist")})
+        self.video_spatial_pos = nn.Parameter(torch.randn(1, cfg.frame_tokens, D) * 0.02)
+        self.video_frame_emb = nn.Parameter(torch.randn(2 + cfg.video_frames, D) * 0.02)  # base, wrist, futures
+        self.video_out = FinalLayer(D, cfg.patch_dim)
+        # Context: language (bag of words) and proprioception, as obs tokens and adaLN context.
+        self.word_emb = nn.Embedding(len(cfg.vocab) + 2, D)
+        self.proprio_in = nn.Linear(cfg.state_dim, D)
+        self.null_proprio = nn.Parameter(torch.zeros(D))
+        self.context_mlp = nn.Sequential(nn.Linear(D, D), nn.SiLU(), nn.Linear(D, D))
+        self.time_mlp = nn.ModuleDict({e: nn.Sequential(nn.Linear(D, D), nn.SiLU(), nn.Linear(D, D))
+                                       for e in self.experts})
+        if cfg.mode == "lawa":
+            n_lat = cfg.video_frames * cfg.latent_tokens
+            self.latent_in = nn.Linear(cfg.code_dim, D)
+            self.latent_pos = nn.Parameter(torch.randn(1, n_lat, D) * 0.02)
+            self.latent_out = FinalLayer(D, cfg.code_dim)
+        self.action_in = nn.Linear(cfg.action_dim, D)
+        self.action_pos = nn.Parameter(torch.randn(1, cfg.horizon, D) * 0.02)
+        self.action_out = FinalLayer(D, cfg.action_dim)
+        self.layers = nn.ModuleList(JointLayer(D, cfg.heads, self.experts) for _ in range(cfg.layers))
+        # Normalisation statistics, filled from the data by train.py.
+        self.register_buffer("state_mean", torch.zeros(cfg.state_dim))
+        self.register_buffer("state_std", torch.ones(cfg.state_dim))
+        self.register_buffer("latent_mean", torch.zeros(cfg.code_dim))
+        self.register_buffer("latent_std", torch.ones(cfg.code_dim))
+        self._word_index = {w: i + 2 for i, w in enumerate(cfg.vocab)}
+        self._mask_cache = {}
+
+    # ------------------------------------------------------------------ inputs
+    def words(self, instructions):
+        """Instructions (list of str or None) -> padded word ids (B, W); 0 pads."""
+        import xarm_env
+        ids = [[self._word_index.get(w, 1) for w in xarm_env.tokenize_instruction(s)] if s else []
+               for s in instructions]
+        W = max(1, max(len(i) for i in ids))
+        return torch.tensor([i + [0] * (W - len(i)) for i in ids], dtype=torch.long)
+
+    def observation_tokens(self, images, words, state):
+        """images {camera: (B, 3, H, W) in [0,1]} (base required, wrist optional);
+        words (B, W) ids; state (B, 12) or None. Returns obs tokens (B, S_obs, D)
+        and the context vector (B, D) that every expert's adaLN also receives."""
+        toks = []
+        for i, cam in enumerate(("base", "wrist")):
+            if images.get(cam) is None:
+                continue
+            toks.append(self.video_obs_stem[cam](images[cam]) + self.video_spatial_pos + self.video_frame_emb[i])
+        emb = self.word_emb(words)                                                     # (B, W, D)
+        present = (words > 0).float().unsqueeze(-1)
+        lang = (emb * present).sum(1) / present.sum(1).clamp(min=1)                    # (B, D)
+        lang = torch.where(present.sum(1) > 0, lang, self.word_emb.weight[0].expand_as(lang))
+        if state is None:
+            prop = self.null_proprio.expand(words.shape[0], -1)
+        else:
+            prop = self.proprio_in((state - self.state_mean) / self.state_std)
+        toks += [lang[:, None], prop[:, None]]
+        return torch.cat(toks, 1), self.context_mlp(lang + prop)
+
+    def branch_tokens(self, branch, y):
+        if branch == "video":   # y (B, F, N, P)
+            B, Fv, N, _ = y.shape
+            x = self.video_in(y) + self.video_spatial_pos[:, None] + self.video_frame_emb[2:2 + Fv, None]
+            return x.reshape(B, Fv * N, -1)
+        if branch == "latent":  # y (B, F*L, d_q)
+            return self.latent_in(y) + self.latent_pos
+        return self.action_in(y) + self.action_pos  # (B, H, A)
+
+    def branch_output(self, branch, x, cond):
+        out = {"video": self.video_out, "latent": getattr(self, "latent_out", None), "action": self.action_out}
+        v = out[branch](x, cond)
+        if branch == "video":
+            return v.view(v.shape[0], self.cfg.video_frames, self.cfg.frame_tokens, -1)
+        return v
+
+    # ------------------------------------------------------------- the network
+    def _conditions(self, ctx, spans, taus):
+        """adaLN conditioning, one vector per span: the span's expert embeds its branch's
+        tau (0 for the clean obs tokens), plus the shared context. {group: (B, 1, D)}."""
+        conds = {}
+        for (group, a, b) in spans:
+            t = taus.get(group, torch.zeros(ctx.shape[0], device=ctx.device))
+            conds[group] = (self.time_mlp[EXPERT_OF[group]](timestep_embedding(t, self.cfg.dim)) + ctx)[:, None]
+        return conds
+
+    def _spans(self, sizes):
+        spans, a = [], 0
+        for g, n in sizes:
+            spans.append((g, a, a + n))
+            a += n
+        return spans
+
+    def run(self, segments, ctx, taus, cache=None, need_weights=False):
+        """segments [(group, tokens (B, n, D))] in GROUPS order. With `cache` (from
+        encode_observation) the obs group is not in `segments`: its per-layer K/V are
+        reused. Returns output tokens and conditioning per group, the per-layer K/V
+        and the last layer's attention weights (if asked)."""
+        spans = self._spans([(g, x.shape[1]) for g, x in segments])
+        x = torch.cat([t for _, t in segments], 1)
+        conds = self._conditions(ctx, spans, taus)
+        n_obs = 0 if cache is None else cache["n_obs"]
+        mask = self._mask(n_obs, tuple((g, b - a) for g, a, b in spans)).to(x.device)
+        expert_spans = [(EXPERT_OF[g], a, b) for g, a, b in spans]
+        span_conds = [conds[g] for g, _, _ in spans]
+        new_cache, weights = [], None
+        for i, layer in enumerate(self.layers):
+            kv = None if cache is None else cache["kv"][i]
+            x, layer_kv, w = layer(x, expert_spans, span_conds, mask, kv, need_weights and i == len(self.layers) - 1)
+            new_cache.append(layer_kv)
+            weights = w if w is not None else weights
+        out = {g: x[:, a:b] for g, a, b in spans}
+        return out, conds, new_cache, weights
+
+    def _mask(self, n_obs, sizes):
+        """attention_mask rows for the tokens in `sizes`, columns for cached obs + them."""
+        key = (n_obs, sizes)
+        if key not in self._mask_cache:
+            groups = ["obs"] * n_obs + [g for g, n in sizes for _ in range(n)]
+            self._mask_cache[key] = attention_mask(groups, self.cfg.mode)[n_obs:]
+        return self._mask_cache[key]
+
+    # ------------------------------------------------------------------ training
+    def forward(self, batch):
+        """Flow-matching loss, Eq. (3)-(4). batch: base, wrist (B,3,H,W) in [0,1];
+        words (B,W); state (B,12); future (B,F,3,H,W) base-camera frames; action
+        (B,H,A); latent (B,F,L,d_q) (lawa); *_valid masks for padded targets.
+        Missing targets (e.g. no actions in video pre-training) skip that branch."""
+        cfg = self.cfg
+        images = {"base": batch["base"], "wrist": batch.get("wrist")}
+        obs, ctx = self.observation_tokens(images, batch["words"], batch.get("state"))
+        B = obs.shape[0]
+        targets, valid = {}, {}
+        if batch.get("future") is not None:
+            targets["video"] = encode_frames(batch["future"], cfg)                     # (B, F, N, P)
+            valid["video"] = batch["future_valid"].float()[:, :, None, None]
+        if "latent" in self.experts and batch.get("latent") is not None:
+            lat = (batch["latent"] - self.latent_mean) / self.latent_std
+            targets["latent"] = lat.flatten(1, 2)                                      # (B, F*L, d_q)
+            valid["latent"] = batch["latent_valid"].float().repeat_interleave(cfg.latent_tokens, 1)[..., None]
+        if batch.get("action") is not None:
+            targets["action"] = batch["action"]
+            valid["action"] = batch["action_valid"].float()[..., None]
+        branches = [b for b in GROUPS[1:] if b in targets and b in TRAIN_BRANCHES[cfg.mode]]
+        segments, taus, noise = [("obs", obs)], {}, {}
+        shifts = {"video": cfg.tau_shift_video, "latent": cfg.tau_shift_latent, "action": cfg.tau_shift_action}
+        for b in branches:  # independent noise and flow time per branch
+            y = targets[b]
+            eps = torch.randn_like(y)
+            tau = shifted_tau(torch.rand(B, device=y.device), shifts[b])
+            t = tau.view(B, *([1] * (y.ndim - 1)))
+            segments.append((b, self.branch_tokens(b, (1 - t) * y + t * eps)))         # y_tau = (1-tau) y + tau eps
+            taus[b], noise[b] = tau, eps
+        out, conds, _, _ = self.run(segments, ctx, taus)
+        losses, total = {}, 0.0
+        lam = {"video": cfg.lambda_video, "latent": cfg.lambda_latent, "action": cfg.lambda_action}
+        for b in branches:
+            v_hat = self.branch_output(b, out[b], conds[b])
+            v = noise[b] - targets[b]                                                  # v = eps - y
+            w = valid[b].expand_as(v)
+            losses[b] = ((v_hat - v) ** 2 * w).sum() / w.sum().clamp(min=1)            # Eq. (3), w(tau) = 1
+            total = total + lam[b] * losses[b]                                         # Eq. (4)
+        return total, {f"loss_{b}": float(l.detach()) for b, l in losses.items()}
+
+    # ----------------------------------------------------------------- inference
+    @torch.no_grad()
+    def encode_observation(self, images, words, state):
+        """Encode o_t once: the obs tokens' per-layer K/V, reused at every denoising step."""
+        obs, ctx = self.observation_tokens(images, words, state)
+        _, _, kv, _ = self.run([("obs", obs)], ctx, {})
+        return {"kv": kv, "n_obs": obs.shape[1], "ctx": ctx, "obs": obs}
+
+    @torch.no_grad()
+    def sample(self, images, words, state, use_cache=True, latent_hook=None, generator=None,
+               need_weights=False, steps=None):
+        """Euler-integrate the branches this mode denoises at inference from tau = 1
+        to 0. latent_hook(y) perturbs the model-visible latent state (Table 5).
+        Returns {branch: clean sample}, plus last-step attention if asked."""
+        cfg = self.cfg
+        steps = steps or cfg.denoise_steps
+        cache = self.encode_observation(images, words, state)
+        B, dev = cache["ctx"].shape[0], cache["ctx"].device
+        shapes = {"video": (B, cfg.video_frames, cfg.frame_tokens, cfg.patch_dim),
+                  "latent": (B, cfg.video_frames * cfg.latent_tokens, cfg.code_dim),
+                  "action": (B, cfg.horizon, cfg.action_dim)}
+        branches = INFER_BRANCHES[cfg.mode]
+        y = {b: torch.randn(shapes[b], generator=generator, device=dev) for b in branches}
+        weights = None
+        for i in range(steps):
+            tau = 1.0 - i / steps
+            visible = dict(y)
+            if latent_hook is not None and "latent" in visible:
+                visible["latent"] = latent_hook(visible["latent"])
+            segments = [(b, self.branch_tokens(b, visible[b])) for b in branches]
+            taus = {b: torch.full((B,), tau, device=dev) for b in branches}
+            last = need_weights and i == steps - 1
+            if use_cache:
+                out, conds, _, w = self.run(segments, cache["ctx"], taus, cache=cache, need_weights=last)
+            else:
+                out, conds, _, w = self.run([("obs", cache["obs"])] + segments, cache["ctx"], taus,
+                                            need_weights=last)
+            weights = w if last else weights
+            for b in branches:
+                y[b] = y[b] - (1.0 / steps) * self.branch_output(b, out[b], conds[b])  # Euler: dtau = -1/steps
+        result = dict(y)
+        if "latent" in result:  # back to codebook units; no nearest-code projection
+            result["latent"] = (result["latent"] * self.latent_std + self.latent_mean).view(
+                B, cfg.video_frames, cfg.latent_tokens, cfg.code_dim)
+        if need_weights:
+            result["attention"] = weights
+            result["n_obs"] = cache["n_obs"]
+        return result
+
+    def preprocess(self, obs, instruction):
+        """Env observation(s) -> model inputs. obs: dict with base, wrist uint8
+        (H,W,3) or (B,H,W,3) and state (12,) or (B,12)."""
+        dev = self.state_mean.device
+        img = {}
+        for cam in ("base", "wrist"):
+            x = torch.as_tensor(np.asarray(obs[cam]))
+            if x.ndim == 3:
+                x = x[None]
+            if x.ndim != 4 or x.shape[-1] != 3 or x.shape[1] != self.cfg.image_size:
+                raise ValueError(f"obs[{cam!r}] must be uint8 (H, W, 3) at {self.cfg.image_size}px, "
+                                 f"got {tuple(x.shape)}")
+            img[cam] = x.permute(0, 3, 1, 2).float().div(255).to(dev)
+        state = torch.as_tensor(np.asarray(obs["state"]), dtype=torch.float32).reshape(-1, self.cfg.state_dim)
+        instructions = [instruction] * state.shape[0] if isinstance(instruction, str) else list(instruction)
+        return img, self.words(instructions).to(dev), state.to(dev)
+
+    @torch.no_grad()
+    def predict_action_chunk(self, obs, instruction, return_all=False, **kw):
+        """Observation in, action chunk (B, H, A) out (numpy, clipped to [-1, 1])."""
+        images, words, state = self.preprocess(obs, instruction)
+        out = self.sample(images, words, state, **kw)
+        actions = out["action"].clamp(-1, 1).cpu().numpy()
+        return (actions, out) if return_all else actions
+
+
+def gaussian_latent_hook(sigma, generator=None):
+    """Table 5, 'Gaussian': isotropic noise of std sigma on the model-visible latent state."""
+    return lambda y: y + sigma * torch.randn(y.shape, generator=generator, device=y.device)
+
+
+def shuffle_latent_hook(cfg, generator=None):
+    """Table 5, 'Temporal shuffle': permute the order of the latent transitions."""
+    def hook(y):
+        B = y.shape[0]
+        y = y.view(B, cfg.video_frames, cfg.latent_tokens, -1)
+        perm = torch.randperm(cfg.video_frames, generator=generator)
+        if torch.equal(perm, torch.arange(cfg.video_frames)):
+            perm = perm.roll(1)  # never the identity
+        return y[:, perm].reshape(B, cfg.video_frames * cfg.latent_tokens, -1)
+    return hook

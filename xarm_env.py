@@ -1,0 +1,1158 @@
+"""A MuJoCo xArm7 tabletop benchmark: the stand-in for the paper's RoboCasa,
+LIBERO-Plus and real-robot tasks (Experiments, "Experimental Setup" and
+"Performance on Real-World Tasks").
+
+What is here, top to bottom:
+  * the robot: a UFACTORY xArm7 with a parallel gripper, built from primitive
+    geoms on the real robot's kinematic chain, joint limits and servo gains;
+    `forward_kinematics(q)` is the same chain in numpy;
+  * the four tasks, mirroring the paper's real-world set (Gear/Battery ->
+    `insert`, Block/Laboratory -> `stack`, RoboCasa's drawers -> `drawer`,
+    language-grounded pick-and-place -> `pick_place`);
+  * `XArmEnv`, a gymnasium env (10 Hz delta end-effector control solved by
+    damped-least-squares IK; base + wrist cameras; manipulator masks from the
+    segmentation renderer, the simulator's stand-in for SAM 2);
+  * privileged-state scripted experts and demo collection (LeRobot key names);
+  * the "egocentric" stand-in: a floating human-like hand filmed by a moving
+    head camera at 30 fps, stored without actions (Method, "Action-free
+    Egocentric Pre-training"), plus a reader for folders of real videos;
+  * perturbations, the LIBERO-Plus analog (Table 2).
+
+Run `python xarm_env.py --check --episodes 20` to test every expert and
+`python xarm_env.py --collect --episodes-per-task 50` to write demos.
+"""
+import argparse
+import glob
+import json
+import math
+import os
+import string
+import sys
+import time
+from dataclasses import dataclass
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # headless software rendering (NOTES.md)
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+# ----------------------------------------------------------------------------
+# Constants: control, cameras, tasks
+# ----------------------------------------------------------------------------
+CONTROL_HZ = 10
+PHYSICS_DT = 0.002
+SUBSTEPS = int(round(1.0 / (CONTROL_HZ * PHYSICS_DT)))  # 50 physics steps per action
+MAX_DPOS = 0.02  # m per step for |dx|=1  (0.2 m/s)
+MAX_DYAW = 0.15  # rad per step for |dyaw|=1
+FINGER_STROKE = 0.043  # m per finger: 86 mm total, as the real xArm gripper
+WORKSPACE_LO = np.array([0.20, -0.35, 0.012])  # tool centre point bounds (m)
+WORKSPACE_HI = np.array([0.70, 0.35, 0.45])
+IMAGE_SIZE = 64
+CAMERAS = ("base", "wrist")
+STATE_DIM = 12  # tcp xyz (3), yaw (1), gripper opening (1), joints (7)
+ACTION_DIM = 5  # dx, dy, dz, dyaw, gripper
+
+HOME_Q = np.array([0.0, -0.247, 0.0, 0.909, 0.0, 1.15644, 0.0])
+JOINT_RANGES = np.array([
+    [-6.28319, 6.28319], [-2.059, 2.0944], [-6.28319, 6.28319], [-0.19198, 3.927],
+    [-6.28319, 6.28319], [-1.69297, 3.14159], [-6.28319, 6.28319]])
+
+TASKS = ("pick_place", "stack", "drawer", "insert")
+MAX_STEPS = {"pick_place": 90, "stack": 180, "drawer": 90, "insert": 140}
+COLORS = {"red": (0.85, 0.15, 0.12), "green": (0.15, 0.7, 0.2),
+          "blue": (0.15, 0.3, 0.85), "yellow": (0.9, 0.8, 0.1)}
+
+# Training instructions. `PARAPHRASES` are never used in training: the
+# language perturbation draws from them (zero-shot, as LIBERO-Plus).
+TEMPLATES = {
+    "pick_place": ["put the {color} block on the plate"],
+    "stack": ["stack the green block on the red block, then the blue block on the green block"],
+    "drawer": ["open the drawer"],
+    "insert": ["insert the peg into the hole"],
+}
+PARAPHRASES = {
+    "pick_place": ["place the {color} cube onto the dish", "move the {color} cube to the dish"],
+    "stack": ["build a tower: red at the bottom, green in the middle, blue on top"],
+    "drawer": ["pull the drawer out", "slide the drawer open"],
+    "insert": ["fit the square peg into the socket", "plug the peg into the slot"],
+}
+PERTURBATIONS = ("camera", "robot", "language", "light", "background", "noise", "layout")
+
+
+def instruction_vocabulary():
+    """Words of the training instructions, sorted: the policy's language vocabulary."""
+    words = set()
+    for task, templates in TEMPLATES.items():
+        for t in templates:
+            for color in COLORS:
+                words.update(tokenize_instruction(t.format(color=color)))
+    return sorted(words)
+
+
+def tokenize_instruction(text):
+    return text.lower().replace(",", " ").replace(".", " ").replace(":", " ").split()
+
+
+# ----------------------------------------------------------------------------
+# Kinematics of the real xArm7 (NOTES.md: MuJoCo Menagerie's chain)
+# ----------------------------------------------------------------------------
+def _rx(a):
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+
+
+def _rz(a):
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+
+
+# (translation in parent frame, fixed rotation about x in degrees) for link1..link7
+XARM7_CHAIN = [
+    ((0.0, 0.0, 0.267), 0), ((0.0, 0.0, 0.0), -90), ((0.0, -0.293, 0.0), 90),
+    ((0.0525, 0.0, 0.0), 90), ((0.0775, -0.3425, 0.0), 90), ((0.0, 0.0, 0.0), 90),
+    ((0.076, 0.097, 0.0), -90)]
+TCP_OFFSET = 0.172  # tool centre point along the gripper base's z axis
+
+
+def forward_kinematics(q):
+    """Tool-centre-point (position[3], rotation[3x3]) in the base mounting frame."""
+    q = np.asarray(q, dtype=np.float64)
+    if q.shape != (7,):
+        raise ValueError(f"forward_kinematics expects 7 joint angles, got shape {q.shape}")
+    R, p = np.eye(3), np.zeros(3)
+    for (t, rx_deg), qi in zip(XARM7_CHAIN, q):
+        p = p + R @ np.array(t)
+        R = R @ _rx(math.radians(rx_deg)) @ _rz(qi)
+    R = R @ _rz(math.pi)  # gripper base: 180 deg about z
+    return p + R @ np.array([0.0, 0.0, TCP_OFFSET]), R
+
+
+# ----------------------------------------------------------------------------
+# The scene in MJCF
+# ----------------------------------------------------------------------------
+def _xyaxes(pos, target, up=(0, 0, 1)):
+    """MuJoCo camera axes (x right, y up; it looks along -z) for a look-at."""
+    f = np.asarray(target, float) - np.asarray(pos, float)
+    f /= np.linalg.norm(f)
+    right = np.cross(f, up)
+    right /= np.linalg.norm(right)
+    cam_up = np.cross(right, f)
+    return right, cam_up, f
+
+
+def _fmt(v):
+    return " ".join(f"{x:.6g}" for x in np.ravel(v))
+
+
+BASE_CAM_POS = np.array([0.56, -0.46, 0.36])
+BASE_CAM_TARGET = np.array([0.45, 0.0, 0.06])
+
+
+def _robot_xml():
+    # Link geoms are capsules between successive joint origins; only the hand
+    # collides with the world (contype 2), the arm itself is visual + mask.
+    arm = 'class="arm"'
+    xml = f"""
+    <body name="link_base" pos="0 0 0">
+      <geom {arm} type="cylinder" size="0.06 0.06" pos="0 0 0.06"/>
+      <geom {arm} type="cylinder" size="0.05 0.075" pos="0 0 0.195"/>
+      <body name="link1" pos="0 0 0.267">
+        <joint name="joint1" class="size1" range="-6.28319 6.28319"/>
+        <geom {arm} type="cylinder" size="0.05 0.04"/>
+        <body name="link2" quat="1 -1 0 0">
+          <joint name="joint2" class="size1" range="-2.059 2.0944"/>
+          <geom {arm} type="capsule" size="0.045" fromto="0 0 0 0 -0.293 0"/>
+          <body name="link3" pos="0 -0.293 0" quat="1 1 0 0">
+            <joint name="joint3" class="size2" range="-6.28319 6.28319"/>
+            <geom {arm} type="capsule" size="0.042" fromto="0 0 0 0.0525 0 0"/>
+            <body name="link4" pos="0.0525 0 0" quat="1 1 0 0">
+              <joint name="joint4" class="size2" range="-0.19198 3.927"/>
+              <geom {arm} type="capsule" size="0.04" fromto="0 0 0 0.0775 -0.3425 0"/>
+              <body name="link5" pos="0.0775 -0.3425 0" quat="1 1 0 0">
+                <joint name="joint5" class="size2" range="-6.28319 6.28319"/>
+                <geom {arm} type="cylinder" size="0.038 0.03"/>
+                <body name="link6" quat="1 1 0 0">
+                  <joint name="joint6" class="size3" range="-1.69297 3.14159"/>
+                  <geom {arm} type="capsule" size="0.036" fromto="0 0 0 0.076 0.097 0"/>
+                  <body name="link7" pos="0.076 0.097 0" quat="1 -1 0 0">
+                    <joint name="joint7" class="size3" range="-6.28319 6.28319"/>
+                    <geom {arm} type="cylinder" size="0.035 0.02"/>
+                    <body name="gripper_base" quat="0 0 0 1">
+                      <geom class="hand" type="box" size="0.03 0.065 0.03" pos="0 0 0.08"/>
+                      <geom class="hand" type="cylinder" size="0.035 0.025" pos="0 0 0.025"/>
+                      <camera name="wrist" pos="-0.075 0 0.07" xyaxes="{_wrist_xyaxes()}" fovy="75"/>
+                      <site name="tcp" pos="0 0 {TCP_OFFSET}" size="0.004" rgba="1 0 0 0"/>
+                      <body name="left_finger" pos="0 0.006 0">
+                        <joint name="left_finger" type="slide" axis="0 1 0" range="0 {FINGER_STROKE}"
+                               damping="5" armature="0.01"/>
+                        <geom class="hand" type="box" size="0.012 0.004 0.03" pos="0 0.002 0.13"/>
+                        <geom class="pad" type="box" size="0.011 0.004 0.02" pos="0 0 0.165"/>
+                      </body>
+                      <body name="right_finger" pos="0 -0.006 0">
+                        <joint name="right_finger" type="slide" axis="0 -1 0" range="0 {FINGER_STROKE}"
+                               damping="5" armature="0.01"/>
+                        <geom class="hand" type="box" size="0.012 0.004 0.03" pos="0 -0.002 0.13"/>
+                        <geom class="pad" type="box" size="0.011 0.004 0.02" pos="0 0 0.165"/>
+                      </body>
+                    </body>
+                  </body>
+                </body>
+              </body>
+            </body>
+          </body>
+        </body>
+      </body>
+    </body>"""
+    return xml.replace("<body ", '<body gravcomp="1" ')  # gravity compensation on every link
+
+
+def _wrist_xyaxes():
+    # In the gripper frame, z points out of the tool. Look past the fingers.
+    right, up, _ = _xyaxes((-0.075, 0, 0.07), (0.0, 0, 0.2), up=(-1, 0, 0))
+    return _fmt(np.concatenate([right, up]))
+
+
+def _task_xml(task):
+    """Objects for one task. Poses are set at reset, so any value here is a default."""
+    cube = 'type="box" size="0.02 0.02 0.02" mass="0.05" class="object"'
+    if task == "pick_place":
+        bodies = "".join(
+            f'<body name="block_{c}" pos="0.4 {0.1 * i - 0.15} 0.02"><freejoint/>'
+            f'<geom name="block_{c}" {cube} rgba="{_fmt(rgb)} 1"/></body>'
+            for i, (c, rgb) in enumerate(COLORS.items()))
+        return bodies + ('<body name="plate" pos="0.5 0 0"><geom name="plate" type="cylinder" '
+                         'size="0.06 0.004" pos="0 0 0.004" rgba="0.92 0.92 0.95 1" class="object"/></body>')
+    if task == "stack":
+        return "".join(
+            f'<body name="block_{c}" pos="0.4 {0.1 * i - 0.1} 0.02"><freejoint/>'
+            f'<geom name="block_{c}" {cube} rgba="{_fmt(COLORS[c])} 1"/></body>'
+            for i, c in enumerate(("red", "green", "blue")))
+    if task == "drawer":
+        # Cabinet opening faces -x (the robot); the drawer slides out along -x.
+        wall = 'class="object" rgba="0.55 0.4 0.3 1"'
+        return f"""
+        <body name="cabinet" pos="0.62 0 0">
+          <geom {wall} type="box" size="0.1 0.13 0.005" pos="0 0 0.135"/>
+          <geom {wall} type="box" size="0.1 0.005 0.07" pos="0 0.125 0.07"/>
+          <geom {wall} type="box" size="0.1 0.005 0.07" pos="0 -0.125 0.07"/>
+          <geom {wall} type="box" size="0.005 0.13 0.07" pos="0.095 0 0.07"/>
+          <body name="drawer" pos="0 0 0">
+            <joint name="drawer" type="slide" axis="-1 0 0" range="0 0.16" damping="8" frictionloss="0.3"/>
+            <geom class="object" type="box" size="0.09 0.11 0.004" pos="0 0 0.02" rgba="0.7 0.55 0.4 1" mass="0.3"/>
+            <geom class="object" type="box" size="0.006 0.12 0.06" pos="-0.1 0 0.07" rgba="0.75 0.6 0.45 1"/>
+            <geom class="object" type="box" size="0.09 0.004 0.03" pos="0 0.107 0.05" rgba="0.7 0.55 0.4 1"/>
+            <geom class="object" type="box" size="0.09 0.004 0.03" pos="0 -0.107 0.05" rgba="0.7 0.55 0.4 1"/>
+            <geom class="object" type="box" size="0.018 0.006 0.006" pos="-0.118 0.045 0.08" rgba="0.2 0.2 0.2 1"/>
+            <geom class="object" type="box" size="0.018 0.006 0.006" pos="-0.118 -0.045 0.08" rgba="0.2 0.2 0.2 1"/>
+            <geom name="handle" class="object" type="capsule" size="0.008" fromto="-0.14 -0.05 0.08 -0.14 0.05 0.08"
+                  rgba="0.15 0.15 0.15 1"/>
+          </body>
+        </body>"""
+    if task == "insert":
+        # Square peg 30 mm, square hole 35 mm: 2.5 mm clearance per side.
+        h, t = 0.0175, 0.012
+        wall = 'class="object" rgba="0.45 0.45 0.5 1"'
+        return f"""
+        <body name="peg" pos="0.4 -0.1 0.04"><freejoint/>
+          <geom name="peg" type="box" size="0.015 0.015 0.04" mass="0.05" class="object" rgba="0.9 0.5 0.1 1"/>
+        </body>
+        <body name="fixture" pos="0.5 0.1 0">
+          <geom {wall} type="box" size="{h + t:.4f} {t / 2:.4f} 0.015" pos="0 {h + t / 2:.4f} 0.015"/>
+          <geom {wall} type="box" size="{h + t:.4f} {t / 2:.4f} 0.015" pos="0 {-h - t / 2:.4f} 0.015"/>
+          <geom {wall} type="box" size="{t / 2:.4f} {h:.4f} 0.015" pos="{h + t / 2:.4f} 0 0.015"/>
+          <geom {wall} type="box" size="{t / 2:.4f} {h:.4f} 0.015" pos="{-h - t / 2:.4f} 0 0.015"/>
+        </body>"""
+    raise ValueError(f"unknown task {task!r}; choose from {TASKS}")
+
+
+def build_xml(task):
+    """The whole MJCF for one task: robot, table, lights, cameras and objects."""
+    right, up, _ = _xyaxes(BASE_CAM_POS, BASE_CAM_TARGET)
+    return f"""
+<mujoco model="xarm7_{task}">
+  <compiler angle="radian" autolimits="true"/>
+  <option timestep="{PHYSICS_DT}" integrator="implicitfast" cone="elliptic" impratio="10"/>
+  <visual>
+    <quality shadowsize="0" offsamples="0"/>
+    <global offwidth="256" offheight="256"/>
+    <headlight ambient="0.35 0.35 0.35" diffuse="0.4 0.4 0.4"/>
+  </visual>
+  <asset>
+    <texture name="table_tex" type="2d" builtin="checker" rgb1="0.62 0.55 0.45" rgb2="0.58 0.51 0.42"
+             width="64" height="64"/>
+    <material name="table" texture="table_tex" texrepeat="6 6"/>
+  </asset>
+  <default>
+    <default class="arm">
+      <joint axis="0 0 1" armature="0.1" frictionloss="1"/>
+      <geom contype="0" conaffinity="0" rgba="0.92 0.92 0.92 1" group="1"/>
+      <default class="size1"><joint damping="10"/><position kp="1500" kv="150" forcerange="-50 50"/></default>
+      <default class="size2"><joint damping="5"/><position kp="1000" kv="100" forcerange="-30 30"/></default>
+      <default class="size3"><joint damping="2"/><position kp="800" kv="80" forcerange="-20 20"/></default>
+    </default>
+    <default class="hand"><geom contype="2" conaffinity="1" rgba="0.3 0.3 0.32 1" group="1"/></default>
+    <default class="pad"><geom contype="2" conaffinity="1" friction="1.5 0.02 0.001" condim="4"
+                               rgba="0.2 0.2 0.2 1" group="1"/></default>
+    <default class="object"><geom contype="1" conaffinity="1" friction="1.0 0.01 0.001" condim="4"/></default>
+  </default>
+  <worldbody>
+    <light name="key" pos="0.4 -0.4 1.4" dir="0 0.3 -1" diffuse="0.6 0.6 0.6" castshadow="false"/>
+    <geom name="table" type="box" size="0.8 0.8 0.02" pos="0.4 0 -0.02" material="table" class="object"/>
+    <geom name="wall" type="box" size="1.2 0.02 0.8" pos="0.4 0.75 0.4" rgba="0.75 0.8 0.85 1"
+          contype="0" conaffinity="0"/>
+    <geom name="floor" type="plane" size="3 3 0.1" pos="0 0 -0.8" rgba="0.35 0.35 0.4 1"
+          contype="0" conaffinity="0"/>
+    <camera name="base" pos="{_fmt(BASE_CAM_POS)}" xyaxes="{_fmt(np.concatenate([right, up]))}" fovy="60"/>
+    <body name="robot" childclass="arm">
+      {_robot_xml()}
+    </body>
+    {_task_xml(task)}
+  </worldbody>
+  <contact>
+    {'<exclude body1="cabinet" body2="drawer"/>' if task == "drawer" else ""}
+  </contact>
+  <actuator>
+    {"".join(f'<position name="act{i}" joint="joint{i}" class="size{1 if i <= 2 else 2 if i <= 5 else 3}"/>' for i in range(1, 8))}
+    <position name="left_finger" joint="left_finger" kp="400" kv="20" forcerange="-12 12"/>
+    <position name="right_finger" joint="right_finger" kp="400" kv="20" forcerange="-12 12"/>
+  </actuator>
+</mujoco>"""
+
+
+def _wrap(a, period=2 * math.pi):
+    return (a + period / 2) % period - period / 2
+
+
+def _quat_yaw(q):
+    w, x, y, z = q
+    return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+def _yaw_quat(yaw):
+    return np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+
+
+# ----------------------------------------------------------------------------
+# The environment
+# ----------------------------------------------------------------------------
+@dataclass
+class Perturbation:
+    """One named perturbation and its severity in [0, 1]."""
+    name: str = "none"
+    severity: float = 1.0
+
+
+class XArmEnv(gym.Env):
+    """xArm7 tabletop task with delta end-effector control at 10 Hz.
+
+    action: [dx, dy, dz, dyaw, gripper] in [-1, 1]; translations scale to
+    MAX_DPOS m, yaw to MAX_DYAW rad per step; gripper is absolute (-1 open,
+    +1 closed). Observation: dict with `base` and `wrist` uint8 images,
+    `state` (tcp xyz, yaw, gripper opening in m, 7 joints) and `instruction`.
+    """
+    metadata = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}
+
+    def __init__(self, task="pick_place", image_size=IMAGE_SIZE, render_mode=None,
+                 perturbation="none", severity=1.0, max_steps=None):
+        if task not in TASKS:
+            raise ValueError(f"unknown task {task!r}; choose from {', '.join(TASKS)}")
+        if perturbation not in ("none",) + PERTURBATIONS:
+            raise ValueError(f"unknown perturbation {perturbation!r}; choose from none, {', '.join(PERTURBATIONS)}")
+        if not 0.0 <= severity <= 1.0:
+            raise ValueError(f"perturbation severity must be in [0, 1], got {severity}")
+        self.task, self.image_size, self.render_mode = task, image_size, render_mode
+        self.perturbation = Perturbation(perturbation, severity)
+        self.max_steps = max_steps or MAX_STEPS[task]
+        self.model = mujoco.MjModel.from_xml_string(build_xml(task))
+        self.data = mujoco.MjData(self.model)
+        self._ik_data = mujoco.MjData(self.model)  # scratch for IK, never stepped
+        m = self.model
+        self._arm_qadr = np.array([m.jnt_qposadr[m.joint(f"joint{i}").id] for i in range(1, 8)])
+        self._arm_dadr = np.array([m.jnt_dofadr[m.joint(f"joint{i}").id] for i in range(1, 8)])
+        self._finger_qadr = [m.jnt_qposadr[m.joint(n).id] for n in ("left_finger", "right_finger")]
+        self._tcp = m.site("tcp").id
+        robot_bodies = {i for i in range(m.nbody) if _is_descendant(m, i, m.body("robot").id)}
+        self.robot_geoms = np.array([g for g in range(m.ngeom) if m.geom_bodyid[g] in robot_bodies])
+        finger_bodies = {m.body("left_finger").id, m.body("right_finger").id}
+        self._finger_geoms = {g for g in range(m.ngeom) if m.geom_bodyid[g] in finger_bodies}
+        self._cam_ids = {c: m.camera(c).id for c in CAMERAS}
+        self._defaults = {"cam_pos": m.cam_pos.copy(), "cam_quat": m.cam_quat.copy(),
+                          "light_diffuse": m.light_diffuse.copy(), "light_dir": m.light_dir.copy(),
+                          "geom_rgba": m.geom_rgba.copy(), "mat_rgba": m.mat_rgba.copy()}
+        self._renderer = None
+        # R_home: the tool orientation at the home pose; targets are Rz(yaw) @ R_home.
+        self._R_home = forward_kinematics(HOME_Q)[1]
+        # Direction the fingers close along, at yaw 0 (world xy): used by experts.
+        self.closing_axis_angle = math.atan2(self._R_home[1, 1], self._R_home[0, 1])
+        s = self.image_size
+        charset = string.ascii_letters + string.digits + " ,.:'-"
+        self.observation_space = gym.spaces.Dict({
+            "base": gym.spaces.Box(0, 255, (s, s, 3), np.uint8),
+            "wrist": gym.spaces.Box(0, 255, (s, s, 3), np.uint8),
+            "state": gym.spaces.Box(-np.inf, np.inf, (STATE_DIM,), np.float32),
+            "instruction": gym.spaces.Text(max_length=200, min_length=1, charset=charset),
+        })
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
+        self.instruction, self.target_color = "", None
+
+    # ---------------- reset: layout, perturbations, robot ----------------
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        # The layout uses the env's own RNG; perturbations use a separate stream,
+        # so a perturbation changes only what it names.
+        layout_rng = self.np_random
+        prng = np.random.default_rng(None if seed is None else seed + 7919)
+        self._apply_appearance(prng)
+        spread = 1.0 + (0.8 * self.perturbation.severity if self.perturbation.name == "layout" else 0.0)
+        shift = (np.array([0.0, prng.choice([-1, 1]) * 0.05 * self.perturbation.severity])
+                 if self.perturbation.name == "layout" else np.zeros(2))
+        self._place_objects(layout_rng, spread, shift)
+        q0 = HOME_Q.copy()
+        if self.perturbation.name == "robot":
+            q0 = q0 + prng.normal(0, 0.25 * self.perturbation.severity, 7)
+            q0 = np.clip(q0, JOINT_RANGES[:, 0], JOINT_RANGES[:, 1])
+        d.qpos[self._arm_qadr] = q0
+        d.ctrl[:7] = q0
+        d.ctrl[7:9] = FINGER_STROKE
+        d.qpos[self._finger_qadr] = FINGER_STROKE
+        mujoco.mj_forward(m, d)
+        self._q_target = q0.copy()
+        self._target_pos = np.clip(d.site_xpos[self._tcp].copy(), WORKSPACE_LO, WORKSPACE_HI)
+        self._target_yaw = self._tcp_yaw()
+        self._gripper_cmd = -1.0
+        self._steps = 0
+        self._noise_rng = np.random.default_rng(None if seed is None else seed + 104729)
+        templates = (PARAPHRASES if self.perturbation.name == "language" else TEMPLATES)[self.task]
+        self.instruction = templates[int(prng.integers(len(templates)))].format(color=self.target_color or "")
+        obs = self._observe()
+        return obs, self._info()
+
+    def _place_objects(self, rng, spread, shift):
+        m, d = self.model, self.data
+
+        def sample(n, min_dist, lo=(0.36, -0.18), hi=(0.54, 0.18)):
+            lo, hi = np.array(lo), np.array(hi)
+            c, half = (lo + hi) / 2 + shift, (hi - lo) / 2 * spread
+            for _ in range(1000):
+                pts = c + rng.uniform(-half, half, (n, 2))
+                if all(np.linalg.norm(pts[i] - pts[j]) >= min_dist for i in range(n) for j in range(i)):
+                    return pts
+            raise RuntimeError("could not place objects")
+
+        def set_free(body, xy, z, yaw):
+            adr = m.jnt_qposadr[m.body_jntadr[m.body(body).id]]
+            d.qpos[adr:adr + 3] = (xy[0], xy[1], z)
+            d.qpos[adr + 3:adr + 7] = _yaw_quat(yaw)
+
+        self.target_color = None
+        if self.task == "pick_place":
+            colors = list(COLORS)
+            chosen = [colors[i] for i in rng.permutation(4)[:3]]
+            self.target_color = chosen[0]
+            pts = sample(4, 0.1)
+            for c in colors:  # the unused colour is parked off the table, out of view
+                set_free(f"block_{c}", (0.0, 1.5 + colors.index(c) * 0.1), 0.02, 0.0)
+            for c, p in zip(chosen, pts[:3]):
+                set_free(f"block_{c}", p, 0.02, rng.uniform(-math.pi / 4, math.pi / 4))
+            m.body_pos[m.body("plate").id][:2] = pts[3]
+        elif self.task == "stack":
+            for c, p in zip(("red", "green", "blue"), sample(3, 0.09)):
+                set_free(f"block_{c}", p, 0.02, rng.uniform(-math.pi / 4, math.pi / 4))
+        elif self.task == "drawer":
+            y = shift[1] + rng.uniform(-0.12, 0.12) * spread
+            m.body_pos[m.body("cabinet").id][:2] = (0.62 + rng.uniform(-0.03, 0.03), y)
+        elif self.task == "insert":
+            pts = sample(2, 0.14)
+            set_free("peg", pts[0], 0.04, rng.uniform(-math.pi / 4, math.pi / 4))
+            m.body_pos[m.body("fixture").id][:2] = pts[1]
+        mujoco.mj_forward(m, d)
+
+    def _apply_appearance(self, prng):
+        """Camera, light and background perturbations edit the model; reset undoes them."""
+        m, p = self.model, self.perturbation
+        for k, v in self._defaults.items():
+            getattr(m, k)[:] = v
+        sev = p.severity
+        if p.name == "camera":
+            # Orbit the base camera about its target: azimuth and elevation shifts.
+            az = prng.choice([-1, 1]) * math.radians(35) * sev
+            el = math.radians(12) * sev * prng.choice([-1, 1])
+            rel = BASE_CAM_POS - BASE_CAM_TARGET
+            rel = _rz(az) @ rel
+            r_xy = np.linalg.norm(rel[:2])
+            elev = math.atan2(rel[2], r_xy) + el
+            dist = np.linalg.norm(rel)
+            rel = np.array([rel[0] / r_xy * dist * math.cos(elev), rel[1] / r_xy * dist * math.cos(elev),
+                            dist * math.sin(elev)])
+            self.set_camera_pose("base", BASE_CAM_TARGET + rel, BASE_CAM_TARGET)
+        elif p.name == "light":
+            m.light_diffuse[:] = self._defaults["light_diffuse"] * (1 + prng.choice([-0.7, 0.9]) * sev)
+            m.light_diffuse[:] *= (1 + 0.4 * sev * prng.uniform(-1, 1, 3))
+            m.light_dir[:] = self._defaults["light_dir"] + sev * np.array([prng.uniform(-1, 1), -0.6, 0.0])
+        elif p.name == "background":
+            table, wall = m.geom("table").id, m.geom("wall").id
+            m.mat_rgba[m.material("table").id, :3] = np.clip(
+                1.0 + sev * prng.uniform(-0.6, 0.6, 3), 0.2, 1.6)
+            m.geom_rgba[wall, :3] = np.clip(self._defaults["geom_rgba"][wall, :3]
+                                            + sev * prng.uniform(-0.6, 0.6, 3), 0, 1)
+            m.geom_rgba[table, :3] = np.clip(self._defaults["geom_rgba"][table, :3]
+                                             + sev * prng.uniform(-0.5, 0.3, 3), 0, 1)
+
+    def set_camera_pose(self, camera, pos, target):
+        right, up, f = _xyaxes(pos, target)
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, np.stack([right, up, -f], axis=1).ravel())
+        cid = self._cam_ids[camera]
+        self.model.cam_pos[cid], self.model.cam_quat[cid] = pos, quat
+
+    # ---------------- control ----------------
+    def step(self, action):
+        action = np.asarray(action, dtype=np.float64)
+        if action.shape != (ACTION_DIM,):
+            raise ValueError(f"action must have shape ({ACTION_DIM},) [dx, dy, dz, dyaw, gripper], got {action.shape}")
+        if not np.all(np.isfinite(action)):
+            raise ValueError(f"action contains NaN or inf: {action}")
+        action = np.clip(action, -1.0, 1.0)
+        self._target_pos = np.clip(self._target_pos + action[:3] * MAX_DPOS, WORKSPACE_LO, WORKSPACE_HI)
+        self._target_yaw = float(np.clip(self._target_yaw + action[3] * MAX_DYAW, -math.pi, math.pi))
+        self._gripper_cmd = float(action[4])
+        self._q_target = self.solve_ik(self._target_pos, self._target_yaw, self._q_target)
+        d = self.data
+        d.ctrl[:7] = self._q_target
+        d.ctrl[7:9] = FINGER_STROKE * (1.0 - self._gripper_cmd) / 2.0
+        mujoco.mj_step(self.model, d, nstep=SUBSTEPS)
+        self._steps += 1
+        unstable = not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel)))
+        if unstable:  # keep rendering possible: restore a finite state, report failure
+            mujoco.mj_resetData(self.model, d)
+            mujoco.mj_forward(self.model, d)
+        success = (not unstable) and self.is_success()
+        obs = self._observe()  # first: the masks in info belong to this observation
+        info = self._info(success)
+        info["unstable"] = unstable
+        truncated = self._steps >= self.max_steps
+        return obs, float(success), bool(success or unstable), bool(truncated), info
+
+    def solve_ik(self, pos, yaw, q_init, iters=8, damping=0.03):
+        """Damped-least-squares IK on the TCP position and orientation Rz(yaw) R_home,
+        with a null-space pull toward the home posture; joint limits respected."""
+        m, d = self.model, self._ik_data
+        R_t = _rz(yaw) @ self._R_home
+        q = q_init.copy()
+        jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+        for _ in range(iters):
+            d.qpos[self._arm_qadr] = q
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_comPos(m, d)
+            R = d.site_xmat[self._tcp].reshape(3, 3)
+            e_pos = pos - d.site_xpos[self._tcp]
+            e_rot = 0.5 * (np.cross(R[:, 0], R_t[:, 0]) + np.cross(R[:, 1], R_t[:, 1]) + np.cross(R[:, 2], R_t[:, 2]))
+            err = np.concatenate([e_pos, e_rot])
+            if np.linalg.norm(e_pos) < 1e-5 and np.linalg.norm(e_rot) < 1e-4:
+                break
+            mujoco.mj_jacSite(m, d, jacp, jacr, self._tcp)
+            J = np.vstack([jacp[:, self._arm_dadr], jacr[:, self._arm_dadr]])
+            JJt = J @ J.T + damping ** 2 * np.eye(6)
+            dq = J.T @ np.linalg.solve(JJt, err)
+            null = np.eye(7) - J.T @ np.linalg.solve(JJt, J)
+            dq += null @ (0.1 * (HOME_Q - q))
+            q = np.clip(q + dq, JOINT_RANGES[:, 0], JOINT_RANGES[:, 1])
+        return q
+
+    # ---------------- observation ----------------
+    def _tcp_yaw(self):
+        R = self.data.site_xmat[self._tcp].reshape(3, 3) @ self._R_home.T
+        return math.atan2(R[1, 0], R[0, 0])
+
+    def state(self):
+        d = self.data
+        opening = float(d.qpos[self._finger_qadr].sum())
+        return np.concatenate([d.site_xpos[self._tcp], [self._tcp_yaw(), opening],
+                               d.qpos[self._arm_qadr]]).astype(np.float32)
+
+    def _render_camera(self, cam):
+        if self._renderer is None:
+            self._renderer = mujoco.Renderer(self.model, self.image_size, self.image_size)
+        r = self._renderer
+        r.update_scene(self.data, camera=self._cam_ids[cam])
+        rgb = r.render().copy()
+        r.enable_segmentation_rendering()
+        seg = r.render()
+        r.disable_segmentation_rendering()
+        mask = (seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)) & np.isin(seg[..., 0], self.robot_geoms)
+        return rgb, mask
+
+    def _observe(self):
+        obs, self._masks = {}, {}
+        for cam in CAMERAS:
+            rgb, mask = self._render_camera(cam)
+            if self.perturbation.name == "noise":
+                sigma = 30.0 * self.perturbation.severity
+                rgb = np.clip(rgb + self._noise_rng.normal(0, sigma, rgb.shape), 0, 255).astype(np.uint8)
+            obs[cam], self._masks[cam] = rgb, mask
+        obs["state"] = self.state()
+        obs["instruction"] = self.instruction
+        return obs
+
+    def _info(self, success=None):
+        return {"is_success": self.is_success() if success is None else success, "masks": dict(self._masks),
+                "task": self.task}
+
+    def render(self):
+        if self.render_mode == "rgb_array":
+            return self._render_camera("base")[0]
+        return None
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # ---------------- privileged state and success ----------------
+    def body_pose(self, name):
+        b = self.model.body(name).id
+        return self.data.xpos[b].copy(), _quat_yaw(self.data.xquat[b])
+
+    def _touching_fingers(self, body):
+        bid = self.model.body(body).id
+        for c in self.data.contact[:self.data.ncon]:
+            for a, b in ((c.geom1, c.geom2), (c.geom2, c.geom1)):
+                if a in self._finger_geoms and self.model.geom_bodyid[b] == bid:
+                    return True
+        return False
+
+    def _resting(self, body):
+        """Still, upright and released: a held or falling object is not placed."""
+        bid = self.model.body(body).id
+        vel = np.zeros(6)
+        mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_BODY, bid, vel, 0)
+        upright = self.data.xmat[bid].reshape(3, 3)[2, 2] > 0.95
+        return np.linalg.norm(vel[3:]) < 0.05 and upright and not self._touching_fingers(body)
+
+    def is_success(self):
+        if self.task == "pick_place":
+            b = f"block_{self.target_color}"
+            p, _ = self.body_pose(b)
+            plate = self.model.body_pos[self.model.body("plate").id]
+            return bool(np.linalg.norm(p[:2] - plate[:2]) < 0.05 and abs(p[2] - 0.028) < 0.008
+                        and self._resting(b))
+        if self.task == "stack":
+            (r, _), (g, _), (b, _) = (self.body_pose(f"block_{c}") for c in ("red", "green", "blue"))
+            ok = lambda lo, hi: np.linalg.norm(hi[:2] - lo[:2]) < 0.02 and abs(hi[2] - lo[2] - 0.04) < 0.008
+            return bool(r[2] < 0.03 and ok(r, g) and ok(g, b) and self._resting("block_blue")
+                        and self._resting("block_green"))
+        if self.task == "drawer":
+            return bool(self.data.qpos[self.model.jnt_qposadr[self.model.joint("drawer").id]] > 0.10)
+        if self.task == "insert":
+            p, _ = self.body_pose("peg")
+            hole = self.model.body_pos[self.model.body("fixture").id]
+            return bool(np.linalg.norm(p[:2] - hole[:2]) < 0.008 and p[2] - 0.04 < 0.012
+                        and not self._touching_fingers("peg"))
+        return False
+
+
+def _is_descendant(m, body, ancestor):
+    while body != 0:
+        if body == ancestor:
+            return True
+        body = m.body_parentid[body]
+    return ancestor == 0
+
+
+def make_env(task, **options):
+    """Build one task's env: make_env("stack", perturbation="camera", severity=0.5)."""
+    return XArmEnv(task=task, **options)
+
+
+for _t in TASKS:
+    gym.register(id=f"XArm7-{_t}-v0", entry_point="xarm_env:XArmEnv", kwargs={"task": _t})
+
+
+# ----------------------------------------------------------------------------
+# Scripted experts (privileged state)
+# ----------------------------------------------------------------------------
+class Expert:
+    """Waypoint follower on the simulator state: each waypoint is a function of the
+    live state, so the expert corrects for noise and slips."""
+
+    def __init__(self, env, noise=0.0, rng=None):
+        self.env, self.noise = env, noise
+        self.rng = rng or np.random.default_rng(0)
+        self.stage, self.hold = 0, 0
+        self.plan = getattr(self, f"_plan_{env.task}")()
+
+    # A waypoint: (goal fn -> (pos, yaw), gripper, tolerance m, frames to hold after reaching)
+    def _grasp_yaw(self, obj_yaw, period=math.pi / 2):
+        return _wrap(obj_yaw - self.env.closing_axis_angle, period)
+
+    def _pick(self, body, half_height=0.02, grip_z=None, then=()):
+        e = self.env
+        grip_z = half_height if grip_z is None else grip_z
+        yaw = lambda: self._grasp_yaw(e.body_pose(body)[1])
+        above = lambda: (e.body_pose(body)[0] + [0, 0, 0.1], yaw())
+        at = lambda: (np.r_[e.body_pose(body)[0][:2], grip_z], yaw())
+        return [(above, -1, 0.01, 0), (at, -1, 0.003, 2), (at, 1, 0.003, 4),
+                (lambda: (np.r_[e._target_pos[:2], grip_z + 0.12], e._target_yaw), 1, 0.01, 0)] + list(then)
+
+    def _place(self, xy_fn, z, yaw_fn=None):
+        e = self.env
+        yaw_fn = yaw_fn or (lambda: e._target_yaw)
+        return [(lambda: (np.r_[xy_fn(), z + 0.08], yaw_fn()), 1, 0.006, 1),
+                (lambda: (np.r_[xy_fn(), z], yaw_fn()), 1, 0.003, 2),
+                (lambda: (np.r_[xy_fn(), z], yaw_fn()), -1, 0.003, 3),
+                (lambda: (np.r_[e._target_pos[:2], z + 0.1], e._target_yaw), -1, 0.01, 0)]
+
+    def _plan_pick_place(self):
+        e = self.env
+        plate = lambda: e.model.body_pos[e.model.body("plate").id][:2].copy()
+        return self._pick(f"block_{e.target_color}") + self._place(plate, 0.008 + 0.02 + 0.006)
+
+    def _plan_stack(self):
+        e = self.env
+        on = lambda b: (lambda: e.body_pose(b)[0][:2])
+        yaw_of = lambda b: (lambda: self._grasp_yaw(e.body_pose(b)[1]))
+        return (self._pick("block_green") + self._place(on("block_red"), 0.065, yaw_of("block_red"))
+                + self._pick("block_blue") + self._place(on("block_green"), 0.105, yaw_of("block_green")))
+
+    def _plan_drawer(self):
+        e = self.env
+        yaw = self._grasp_yaw(0.0, math.pi)  # close the fingers along x, across the bar
+
+        def handle():
+            g = e.model.geom("handle").id
+            return e.data.geom_xpos[g].copy()
+
+        return [(lambda: (handle() + [0, 0, 0.08], yaw), -0.1, 0.01, 0),
+                (lambda: (handle() + [0, 0, 0.0], yaw), -0.1, 0.003, 2),
+                (lambda: (handle(), yaw), 1, 0.003, 4),
+                (lambda: (handle() + [-0.13, 0, 0], yaw), 1, 0.01, 1),
+                (lambda: (e._target_pos + [0, 0, 0.0], yaw), -1, 0.01, 3)]
+
+    def _plan_insert(self):
+        e = self.env
+        hole = lambda: e.model.body_pos[e.model.body("fixture").id][:2].copy()
+        # The peg turns with the gripper: align its faces to the hole's (yaw 0, period 90 deg).
+        peg_in_hand = {}
+
+        def aligned_yaw():
+            if "offset" not in peg_in_hand:
+                peg_in_hand["offset"] = _wrap(e.body_pose("peg")[1] - e._tcp_yaw(), math.pi / 2)
+            return _wrap(-peg_in_hand["offset"] - 0.0, math.pi / 2) + 0.0
+
+        def over_hole(z):
+            # Correct for the peg's offset in the hand, measured live.
+            def fn():
+                peg, _ = e.body_pose("peg")
+                tcp = e.data.site_xpos[e._tcp]
+                return np.r_[hole() + (tcp[:2] - peg[:2]), z], aligned_yaw()
+            return fn
+
+        return self._pick("peg", half_height=0.04, grip_z=0.066) + [
+            (over_hole(0.14), 1, 0.004, 3), (over_hole(0.11), 1, 0.002, 3),
+            (over_hole(0.085), 1, 0.002, 1), (over_hole(0.066), 1, 0.003, 2),
+            (lambda: (e._target_pos.copy(), e._target_yaw), -1, 0.003, 3),
+            (lambda: (e._target_pos + [0, 0, 0.08], e._target_yaw), -1, 0.01, 0)]
+
+    def act(self):
+        e = self.env
+        if self.stage >= len(self.plan):
+            return np.zeros(ACTION_DIM, np.float32) + np.r_[0, 0, 0, 0, -1].astype(np.float32)
+        goal_fn, grip, tol, hold = self.plan[self.stage]
+        pos, yaw = goal_fn()
+        pos = np.clip(pos, WORKSPACE_LO, WORKSPACE_HI)
+        dpos, dyaw = pos - e._target_pos, _wrap(yaw - e._target_yaw)
+        a = np.r_[np.clip(dpos / MAX_DPOS, -1, 1), np.clip(dyaw / MAX_DYAW, -1, 1), grip]
+        reached = np.linalg.norm(dpos) < tol and abs(dyaw) < 0.03
+        if reached and abs(e._gripper_cmd - grip) < 1e-6:
+            self.hold += 1
+            if self.hold > hold:
+                self.stage, self.hold = self.stage + 1, 0
+        if self.noise > 0:
+            a[:4] += self.rng.normal(0, self.noise, 4)
+        return np.clip(a, -1, 1).astype(np.float32)
+
+
+def run_expert(env, seed, noise=0.0, record=False):
+    """One expert episode. Returns (success, steps, frames or None)."""
+    obs, info = env.reset(seed=seed)
+    expert = Expert(env, noise=noise, rng=np.random.default_rng(seed))
+    frames = {k: [] for k in ("base", "wrist", "mask.base", "mask.wrist", "state", "action")} if record else None
+    success = False
+    for t in range(env.max_steps):
+        a = expert.act()
+        if record:
+            for cam in CAMERAS:
+                frames[cam].append(obs[cam])
+                frames[f"mask.{cam}"].append(info["masks"][cam])
+            frames["state"].append(obs["state"])
+            frames["action"].append(a)
+        obs, _, terminated, truncated, info = env.step(a)
+        if info["is_success"]:
+            success = True
+            break
+        if terminated or truncated:
+            break
+    return success, t + 1, frames
+
+
+# ----------------------------------------------------------------------------
+# Robot demonstrations on disk (LeRobot key names), and their loader
+# ----------------------------------------------------------------------------
+def _atomic_savez(path, **arrays):
+    tmp = path + ".tmp.npz"
+    np.savez_compressed(tmp, **arrays)
+    os.replace(tmp, path)
+
+
+def _atomic_json(path, obj):
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        json.dump(obj, f, indent=2)
+    os.replace(tmp, path)
+
+
+def collect_demos(out_dir="data/robot", episodes_per_task=50, tasks=TASKS, seed=0, noise=0.1,
+                  image_size=IMAGE_SIZE, progress=True):
+    """Run the experts and keep successful episodes as demos. Resumes: episodes
+    already on disk are kept. Seeds start at `seed` (training seeds; evaluation
+    uses seeds from EVAL_SEED_OFFSET on, disjoint)."""
+    from tqdm import tqdm
+    os.makedirs(out_dir, exist_ok=True)
+    meta_path = os.path.join(out_dir, "info.json")
+    total = episodes_per_task * len(tasks)
+    bar = tqdm(total=total, desc="collect demos", disable=not progress)
+    episode_index, stats_acc, kept_seeds = 0, {}, {}
+    attempts = 0
+    for task in tasks:
+        env = make_env(task, image_size=image_size)
+        s, kept = seed, 0
+        while kept < episodes_per_task:
+            path = os.path.join(out_dir, f"episode_{episode_index:06d}.npz")
+            if os.path.exists(path):
+                ep = load_episode(path)
+                if str(ep["task"][0]) != task:
+                    raise ValueError(f"{path} holds task {ep['task'][0]!r}, expected {task!r}: "
+                                     f"delete {out_dir} and collect again")
+                s = int(ep["seed"]) + 1
+            else:
+                attempts += 1
+                ok, steps, fr = run_expert(env, s, noise=noise, record=True)
+                s += 1
+                if not ok:
+                    continue
+                T = len(fr["action"])
+                ep = {"observation.images.base": np.stack(fr["base"]),
+                      "observation.images.wrist": np.stack(fr["wrist"]),
+                      "observation.masks.base": np.stack(fr["mask.base"]),
+                      "observation.masks.wrist": np.stack(fr["mask.wrist"]),
+                      "observation.state": np.stack(fr["state"]).astype(np.float32),
+                      "action": np.stack(fr["action"]).astype(np.float32),
+                      "episode_index": np.full(T, episode_index, np.int64),
+                      "frame_index": np.arange(T, dtype=np.int64),
+                      "timestamp": (np.arange(T) / CONTROL_HZ).astype(np.float32),
+                      "task": np.array([task] * T), "language_instruction": np.array([env.instruction] * T),
+                      "success": np.array(True), "seed": np.array(s - 1)}
+                _atomic_savez(path, **ep)
+            for k in ("observation.state", "action"):
+                stats_acc.setdefault(k, []).append(ep[k])
+            kept_seeds.setdefault(task, []).append(int(ep["seed"]))
+            kept += 1
+            episode_index += 1
+            bar.update(1)
+        env.close()
+    bar.close()
+    stats = {}
+    for k, v in stats_acc.items():
+        x = np.concatenate(v)
+        stats[k] = {"mean": x.mean(0).tolist(), "std": (x.std(0) + 1e-6).tolist(),
+                    "min": x.min(0).tolist(), "max": x.max(0).tolist()}
+    stats["observation.images"] = {"min": 0, "max": 255}
+    _atomic_json(meta_path, {
+        "fps": CONTROL_HZ, "image_size": image_size, "episodes": episode_index, "tasks": list(tasks),
+        "episodes_per_task": episodes_per_task, "seeds": kept_seeds, "action_noise": noise,
+        "features": {"observation.images.base": "uint8 (T,H,W,3)", "observation.images.wrist": "uint8 (T,H,W,3)",
+                     "observation.masks.base": "bool (T,H,W)", "observation.masks.wrist": "bool (T,H,W)",
+                     "observation.state": "float32 (T,12): tcp xyz, yaw, gripper opening, joints 1-7",
+                     "action": "float32 (T,5): dx, dy, dz, dyaw, gripper in [-1,1]"},
+        "stats": stats})
+    return episode_index
+
+
+def load_episode(path):
+    """One episode file as a dict of arrays; a corrupt or truncated file raises."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except Exception as e:
+        raise ValueError(f"corrupt or truncated episode file {path}: {e}") from None
+
+
+def load_dataset(root):
+    """All episodes of a data folder, sorted by episode index."""
+    paths = sorted(glob.glob(os.path.join(root, "episode_*.npz")))
+    if not paths:
+        raise FileNotFoundError(f"no episode_*.npz files in {root}")
+    return [load_episode(p) for p in paths]
+
+
+# ----------------------------------------------------------------------------
+# Egocentric stand-in: a floating human-like hand, a moving head camera, 30 fps
+# ----------------------------------------------------------------------------
+EGO_FPS = 30
+SKIN = (0.86, 0.66, 0.52)
+
+
+def build_ego_xml(rng):
+    """A table with 3-4 random objects and a kinematic hand (palm + 5 fingers)."""
+    objs = []
+    for i in range(4):
+        shape = rng.choice(["box", "cylinder", "sphere"])
+        r = rng.uniform(0.017, 0.028)
+        size = {"box": f"{r} {r} {r}", "cylinder": f"{r} {r}", "sphere": f"{r}"}[shape]
+        rgb = rng.uniform(0.05, 1.0, 3)
+        objs.append(f'<body name="obj{i}" pos="{0.3 + 0.1 * i} 0 {r}"><freejoint/>'
+                    f'<geom type="{shape}" size="{size}" mass="0.05" rgba="{_fmt(rgb)} 1" '
+                    f'friction="1 0.01 0.001"/></body>')
+    fingers = []
+    for j, y in enumerate((-0.03, -0.01, 0.01, 0.03)):
+        fingers.append(f'<body name="f{j}" pos="0.045 {y} 0"><joint name="f{j}" axis="0 1 0" range="0 1.4" '
+                       f'damping="0.5"/><geom class="skin" type="capsule" fromto="0 0 0 0.045 0 0" size="0.008"/>'
+                       f'</body>')
+    fingers.append('<body name="thumb" pos="0.0 -0.045 0" euler="0 0 -0.7"><joint name="thumb" axis="1 0 0" '
+                   'range="-1.2 0" damping="0.5"/><geom class="skin" type="capsule" fromto="0 0 0 0.03 -0.02 0" '
+                   'size="0.009"/></body>')
+    table_rgb1, table_rgb2 = rng.uniform(0.2, 0.95, 3), rng.uniform(0.2, 0.95, 3)
+    return f"""
+<mujoco model="ego">
+  <option timestep="0.002" gravity="0 0 -9.81"/>
+  <visual><quality shadowsize="0" offsamples="0"/><global offwidth="256" offheight="256"/>
+    <headlight ambient="{rng.uniform(0.25, 0.45):.3f} 0.35 0.35" diffuse="0.4 0.4 0.4"/></visual>
+  <asset>
+    <texture name="t" type="2d" builtin="{rng.choice(['checker', 'gradient'])}" rgb1="{_fmt(table_rgb1)}"
+             rgb2="{_fmt(table_rgb2)}" width="64" height="64"/>
+    <material name="table" texture="t" texrepeat="{rng.integers(2, 9)} {rng.integers(2, 9)}"/>
+  </asset>
+  <default><default class="skin"><geom rgba="{_fmt(np.array(SKIN) * rng.uniform(0.8, 1.1))} 1"
+      contype="0" conaffinity="0"/></default></default>
+  <worldbody>
+    <light pos="{rng.uniform(0, 0.8):.2f} {rng.uniform(-0.5, 0.5):.2f} 1.5" dir="0 0 -1" diffuse="0.6 0.6 0.6"/>
+    <geom name="table" type="box" size="0.8 0.8 0.02" pos="0.4 0 -0.02" material="table"/>
+    <geom type="box" size="0.02 1.5 1" pos="{rng.uniform(1.1, 1.4):.2f} 0 0.5"
+          rgba="{_fmt(rng.uniform(0.1, 0.9, 3))} 1" contype="0" conaffinity="0"/>
+    <geom type="box" size="0.02 1.5 1" pos="-0.4 0 0.5" rgba="{_fmt(rng.uniform(0.1, 0.9, 3))} 1"
+          contype="0" conaffinity="0"/>
+    <body name="head" mocap="true" pos="0 0 0.6"><camera name="ego" fovy="65"/></body>
+    <body name="hand" mocap="true" pos="0.3 0 0.2">
+      <geom name="palm" class="skin" type="box" size="0.045 0.042 0.012" contype="1" conaffinity="1"/>
+      <geom class="skin" type="capsule" fromto="-0.06 0 0.005 -0.14 0 0.02" size="0.025"/>
+      {"".join(fingers)}
+    </body>
+    {"".join(objs)}
+  </worldbody>
+  <actuator>
+    {"".join(f'<position joint="f{j}" kp="2" kv="0.1"/>' for j in range(4))}
+    <position joint="thumb" kp="2" kv="0.1"/>
+  </actuator>
+</mujoco>"""
+
+
+def _min_jerk(a, b, n):
+    s = np.linspace(0, 1, max(n, 2))[:, None]
+    s = 10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5
+    return a + (b - a) * s
+
+
+def generate_ego_video(seed, image_size=IMAGE_SIZE):
+    """One action-free egocentric clip: frames (T,H,W,3) uint8 and hand masks (T,H,W)."""
+    rng = np.random.default_rng(seed)
+    m = mujoco.MjModel.from_xml_string(build_ego_xml(rng))
+    d = mujoco.MjData(m)
+    objs = [m.body(f"obj{i}").id for i in range(4)]
+    adr = [m.jnt_qposadr[m.body_jntadr[b]] for b in objs]
+    pts = []
+    while len(pts) < 5:  # 4 objects + a place target
+        p = rng.uniform([0.3, -0.22], [0.6, 0.22])
+        if all(np.linalg.norm(p - q) > 0.08 for q in pts):
+            pts.append(p)
+    for a, p in zip(adr, pts[:4]):
+        d.qpos[a:a + 2] = p
+    mujoco.mj_forward(m, d)
+    hand_geoms = {g for g in range(m.ngeom) if _is_descendant(m, m.geom_bodyid[g], m.body("hand").id)}
+    speed = rng.uniform(0.12, 0.22)  # m/s: a human hand filmed at 30 fps moves far less per frame
+    family = rng.choice(["pick_place", "stack", "push"])
+    src, dst = rng.choice(4, 2, replace=False)
+    grasp_z = d.xpos[objs[src]][2] + 0.045
+    home = np.array([0.25 + rng.uniform(-0.05, 0.05), rng.uniform(-0.15, 0.15), 0.22])
+    obj_p = d.xpos[objs[src]].copy()
+    if family == "pick_place":
+        goal = np.r_[pts[4], grasp_z]
+    elif family == "stack":
+        goal = d.xpos[objs[dst]] + [0, 0, 0.045 + 2 * (d.xpos[objs[src]][2])]
+    # waypoints (position, grip 0..1, attached?)
+    if family == "push":
+        direction = pts[4] - obj_p[:2]
+        direction /= np.linalg.norm(direction)
+        behind = np.r_[obj_p[:2] - direction * 0.07, 0.03]
+        wps = [(home, 0, False), (behind + [0, 0, 0.1], 0, False), (behind, 0.3, False),
+               (np.r_[behind[:2] + direction * 0.15, 0.03], 0.3, False), (home, 0, False)]
+    else:
+        wps = [(home, 0, False), (np.r_[obj_p[:2], 0.16], 0, False), (np.r_[obj_p[:2], grasp_z], 0, False),
+               (np.r_[obj_p[:2], grasp_z], 1, True), (np.r_[obj_p[:2], 0.17], 1, True),
+               (np.r_[goal[:2], 0.17], 1, True), (goal, 1, True), (goal, 0, False), (home, 0, False)]
+    frames, masks = [], []
+    renderer = mujoco.Renderer(m, image_size, image_size)
+    head0 = np.array([-0.1 + rng.uniform(-0.05, 0.05), rng.uniform(-0.25, 0.25), 0.62 + rng.uniform(-0.05, 0.05)])
+    look0 = np.array([0.45, 0, 0.0])
+    phase = rng.uniform(0, 2 * np.pi, 3)
+    hand_yaw = rng.uniform(-0.6, 0.6)
+    offset, attached = None, False
+    substeps = int(round(1.0 / (EGO_FPS * 0.002)))
+    t = 0
+    pos = wps[0][0]
+    for (p_next, grip, attach) in wps[1:]:
+        n = int(np.linalg.norm(p_next - pos) / speed * EGO_FPS) + 4
+        for p in _min_jerk(pos, p_next, n):
+            d.mocap_pos[m.body("hand").mocapid[0]] = p
+            d.mocap_quat[m.body("hand").mocapid[0]] = _yaw_quat(hand_yaw)
+            d.ctrl[:4] = 1.2 * grip
+            d.ctrl[4] = -1.0 * grip
+            # Head motion: slow sway and a gaze that follows the hand a little.
+            head = head0 + 0.03 * np.sin(t / EGO_FPS * np.array([0.9, 1.3, 0.7]) + phase)
+            look = 0.6 * look0 + 0.4 * np.r_[p[:2], 0]
+            right, up, f = _xyaxes(head, look)
+            q = np.zeros(4)
+            mujoco.mju_mat2Quat(q, np.stack([right, up, -f], 1).ravel())
+            d.mocap_pos[m.body("head").mocapid[0]], d.mocap_quat[m.body("head").mocapid[0]] = head, q
+            if attach and not attached:
+                offset, attached = d.xpos[objs[src]] - p, True
+            if not attach:
+                attached = False
+            if attached:  # a kinematic grasp: the object follows the palm
+                d.qpos[adr[src]:adr[src] + 3] = p + offset
+                d.qvel[m.body_dofadr[objs[src]]:m.body_dofadr[objs[src]] + 6] = 0
+            mujoco.mj_step(m, d, nstep=substeps)
+            renderer.update_scene(d, camera="ego")
+            frames.append(renderer.render().copy())
+            renderer.enable_segmentation_rendering()
+            seg = renderer.render()
+            renderer.disable_segmentation_rendering()
+            masks.append((seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)) & np.isin(seg[..., 0], list(hand_geoms)))
+            t += 1
+        pos = p_next
+    renderer.close()
+    return np.stack(frames), np.stack(masks), str(family)
+
+
+def collect_ego(out_dir="data/ego", episodes=120, seed=100000, image_size=IMAGE_SIZE, progress=True):
+    """Write action-free egocentric clips (frames, hand masks; no actions). Resumes."""
+    from tqdm import tqdm
+    os.makedirs(out_dir, exist_ok=True)
+    for i in tqdm(range(episodes), desc="ego videos", disable=not progress):
+        path = os.path.join(out_dir, f"episode_{i:06d}.npz")
+        if os.path.exists(path):
+            continue
+        frames, masks, family = generate_ego_video(seed + i, image_size)
+        T = len(frames)
+        _atomic_savez(path, **{"observation.images.ego": frames, "observation.masks.ego": masks,
+                               "episode_index": np.full(T, i, np.int64), "frame_index": np.arange(T),
+                               "timestamp": (np.arange(T) / EGO_FPS).astype(np.float32),
+                               "family": np.array(family)})
+    _atomic_json(os.path.join(out_dir, "info.json"), {
+        "fps": EGO_FPS, "episodes": episodes, "image_size": image_size, "actions": None,
+        "features": {"observation.images.ego": "uint8 (T,H,W,3)", "observation.masks.ego": "bool (T,H,W) hand"}})
+    return episodes
+
+
+def load_video_folder(folder, image_size=IMAGE_SIZE):
+    """Real videos: every *.mp4 in `folder` (masks optional, as NAME.mask.mp4,
+    white = hand). Returns a list of (frames uint8 (T,H,W,3) RGB, masks or None)."""
+    import cv2
+    paths = sorted(p for p in glob.glob(os.path.join(folder, "*.mp4")) if not p.endswith(".mask.mp4"))
+    if not paths:
+        raise FileNotFoundError(f"no .mp4 videos in {folder}")
+
+    def read(path, gray=False):
+        cap = cv2.VideoCapture(path)
+        out = []
+        while True:
+            ok, frame = cap.read()
+            if not ok:
+                break
+            frame = cv2.resize(frame, (image_size, image_size), interpolation=cv2.INTER_AREA)
+            out.append(frame[..., 0] > 127 if gray else frame[..., ::-1])
+        cap.release()
+        if len(out) < 2:
+            raise ValueError(f"could not decode video {path} (fewer than 2 frames read)")
+        return np.stack(out)
+
+    videos = []
+    for p in paths:
+        frames = read(p)
+        mp = p[:-4] + ".mask.mp4"
+        masks = read(mp, gray=True)[:len(frames)] if os.path.exists(mp) else None
+        videos.append((frames, masks))
+    return videos
+
+
+# ----------------------------------------------------------------------------
+# Command line: --check and --collect
+# ----------------------------------------------------------------------------
+EVAL_SEED_OFFSET = 1_000_000  # evaluation seeds never overlap the demo seeds
+
+
+def check_experts(episodes, seed, tasks=TASKS, progress=True):
+    from tqdm import tqdm
+    result, step_times = {}, []
+    for task in tasks:
+        env = make_env(task)
+        wins = 0
+        for i in tqdm(range(episodes), desc=f"expert {task}", disable=not progress):
+            t0 = time.perf_counter()
+            ok, steps, _ = run_expert(env, seed + i)
+            step_times.append((time.perf_counter() - t0) / steps)
+            wins += ok
+        result[task] = wins / episodes
+        env.close()
+    return result, 1000 * float(np.median(step_times))
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--check", action="store_true", help="run every task's expert and report success")
+    p.add_argument("--collect", action="store_true", help="collect robot demos (and ego videos)")
+    p.add_argument("--episodes", type=int, default=20, help="--check: episodes per task")
+    p.add_argument("--episodes-per-task", type=int, default=50, help="--collect: demos per task")
+    p.add_argument("--ego-episodes", type=int, default=120, help="--collect: egocentric clips")
+    p.add_argument("--seed", type=int, default=EVAL_SEED_OFFSET, help="first seed")
+    p.add_argument("--tasks", default=",".join(TASKS), help="comma-separated task names")
+    p.add_argument("--out", default="data", help="--collect: data root")
+    p.add_argument("--json", action="store_true", help="print a JSON summary as the last line")
+    a = p.parse_args(argv)
+    tasks = [t for t in a.tasks.split(",") if t]
+    bad = [t for t in tasks if t not in TASKS]
+    if bad:
+        p.error(f"unknown task(s) {bad}; choose from {', '.join(TASKS)}")
+    if a.check:
+        res, step_ms = check_experts(a.episodes, a.seed, tasks)
+        print(f"{'task':<12}{'expert success':>16}")
+        for t, r in res.items():
+            print(f"{t:<12}{r:>16.2f}")
+        print(f"median env step: {step_ms:.2f} ms")
+        if a.json:
+            print(json.dumps({"success": res, "step_ms": step_ms}))
+    elif a.collect:
+        t0 = time.time()
+        n = collect_demos(os.path.join(a.out, "robot"), a.episodes_per_task, tasks,
+                          seed=0 if a.seed == EVAL_SEED_OFFSET else a.seed)
+        t1 = time.time()
+        collect_ego(os.path.join(a.out, "ego"), a.ego_episodes)
+        print(f"{n} demos in {t1 - t0:.1f} s, {a.ego_episodes} ego clips in {time.time() - t1:.1f} s")
+    else:
+        p.error("choose --check or --collect")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -107,7 +107,8 @@ def load_checkpoint(path):
     try:
         return torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:
-        raise ValueError(f"corrupt or unreadable checkpoint {path}: {e}") from None
+        reason = (str(e).strip().splitlines() or [type(e).__name__])[0]
+        raise ValueError(f"corrupt or unreadable checkpoint {path}: {reason}") from None
 
 
 def write_json(path, obj):
@@ -243,7 +244,7 @@ class Trainer:
                 loss, logs = batch_fn(self.step, rng)
                 if not torch.isfinite(loss):
                     raise FloatingPointError(
-                        f"loss is {float(loss)} at step {self.step}; stopped, last good checkpoint kept at {self.ckpt}")
+                        f"loss is {loss.item()} at step {self.step}; stopped, last good checkpoint kept at {self.ckpt}")
                 self.opt.zero_grad(set_to_none=True)
                 loss.backward()
                 torch.nn.utils.clip_grad_norm_(self.model.parameters(), 1.0)

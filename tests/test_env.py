@@ -57,11 +57,13 @@ def test_forward_kinematics_matches_real_xarm7_and_mujoco():
 def test_ik_tracks_targets_within_joint_limits():
     env = xarm_env.make_env("stack")
     env.reset(seed=0)
-    for _ in range(15):
+    for _ in range(8):  # to (0.56, 0.08, 0.07): well inside the reachable workspace
         env.step(np.array([1.0, 0.5, -1.0, 0.5, 1.0]))
+    for _ in range(5):  # the servos trail a moving target by about one step; let them settle
+        env.step(np.array([0, 0, 0, 0, 1.0]))
     q = env.state()[5:]
     assert np.all(q >= xarm_env.JOINT_RANGES[:, 0] - 1e-6) and np.all(q <= xarm_env.JOINT_RANGES[:, 1] + 1e-6)
-    assert np.linalg.norm(env.state()[:3] - env._target_pos) < 0.01
+    assert np.linalg.norm(env.state()[:3] - env._target_pos) < 0.005
 
 
 @pytest.mark.parametrize("task", xarm_env.TASKS)
@@ -76,8 +78,11 @@ def test_success_cannot_be_fooled_by_lifting():
     env.reset(seed=3)
     expert = xarm_env.Expert(env)
     # Run the expert only up to and including the lift (4 waypoints of the pick).
-    while expert.stage < 4:
+    for _ in range(80):
+        if expert.stage >= 4:
+            break
         env.step(expert.act())
+    assert expert.stage >= 4
     p, _ = env.body_pose(f"block_{env.target_color}")
     assert p[2] > 0.06 and not env.is_success()
     # Holding it over the plate at placing height does not count either.

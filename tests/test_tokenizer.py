@@ -85,22 +85,27 @@ def test_training_losses_and_api():
 
 
 def _moving_square(speed, frames=40, n=6):
+    """A textured square moving `speed` px per frame over a textured background."""
+    rng = np.random.default_rng(0)
+    background = rng.integers(0, 80, (64, 64, 3), dtype=np.uint8)
+    square = rng.integers(150, 255, (16, 16, 3), dtype=np.uint8)
     eps, masks = [], []
     for e in range(n):
-        f = np.zeros((frames, 64, 64, 3), np.uint8)
+        f = np.repeat(background[None], frames, 0)
         m = np.zeros((frames, 64, 64), bool)
         for t in range(frames):
-            x = int(4 + (e + t * speed) % 40)
-            f[t, 20:36, x:x + 16] = 255
+            x = 4 + (3 * e + t * speed) % 40
+            f[t, 20:36, x:x + 16] = square
             m[t, 20:36, x:x + 16] = True
         eps.append(f), masks.append(m)
     return eps, masks
 
 
 def test_speed_alignment_and_rebalancing():
-    robot = tok.Source("robot", *_moving_square(2.0), is_robot=True)
-    ego = tok.Source("ego", *_moving_square(0.5, n=30))
+    robot = tok.Source("robot", *_moving_square(4), is_robot=True)
+    ego = tok.Source("ego", *_moving_square(1, n=30))
     tok.align_and_weight([robot, ego], robot_stride=2, robot_share=0.2)
+    # 4 px against 1 px per frame: ego clips need 4x the robot's stride of 2.
     assert robot.stride == 2 and 7 <= ego.stride <= 9, (robot.motion, ego.motion, ego.stride)
     sampler = tok.ClipSampler([robot, ego], clip_frames=5, seed=0)
     src = np.concatenate([sampler.sample(200)["source"].numpy() for _ in range(10)])

@@ -56,7 +56,8 @@ def test_sigterm_checkpoints_and_resumes(tiny_data, tiny_runs, tmp_path):
     out = tmp_path / "sig"
     cmd = [sys.executable, "train.py", "--mode", "fast", "--preset", "tiny", "--data", str(tiny_data), "--runs",
            str(tiny_runs), "--steps", "100000", "--out", str(out), "--log-every", "1"]
-    p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    log = open(tmp_path / "sig.log", "w")  # not a pipe: a full pipe would block the child
+    p = subprocess.Popen(cmd, cwd=ROOT, stdout=log, stderr=log)
     deadline = time.time() + 120
     while not (out / "metrics.jsonl").exists() and time.time() < deadline:
         time.sleep(0.2)
@@ -106,7 +107,7 @@ def test_bad_options_fail_with_one_clear_line(args, message):
     assert p.returncode != 0 and message in p.stderr.strip().splitlines()[-1]
 
 
-def test_missing_tokenizer_where_it_cannot_be_trained(tmp_path):
+def test_lawa_without_data_for_its_tokenizer_fails_with_one_line(tmp_path):
     p = run_script("train.py", "--mode", "lawa", "--preset", "tiny", "--data", str(tmp_path / "nothing"),
                    "--runs", str(tmp_path / "runs"), "--episodes-per-task", "0", "--no-ego", check=False)
     assert p.returncode == 1 and p.stderr.strip().splitlines()[-1].startswith("error:")

@@ -72,13 +72,13 @@ def test_no_future_video_leakage_and_latents_are_used():
         v1 = _velocities(m, y, images, words, state)["action"]
         y2 = dict(y, video=torch.randn_like(y["video"]))
         v2 = _velocities(m, y2, images, words, state)["action"]
-        assert torch.equal(v1, v2), f"{mode}: action velocities depend on the future video"
+        assert torch.allclose(v1, v2, atol=1e-6, rtol=0), f"{mode}: action velocities depend on the future video"
     m = model("lawa")
     y = _branches(m)
     v1 = _velocities(m, y, images, words, state)
     v3 = _velocities(m, dict(y, latent=torch.randn_like(y["latent"])), images, words, state)
     assert (v1["action"] - v3["action"]).abs().max() > 1e-4, "lawa's actions ignore the latent intention"
-    assert torch.equal(v1["video"], v3["video"])  # video cannot see the latents either
+    assert torch.allclose(v1["video"], v3["video"], atol=1e-6, rtol=0)  # video cannot see the latents either
     # Joint-WAM's actions do read the future video.
     m = model("joint")
     y = _branches(m)

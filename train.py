@@ -52,6 +52,9 @@ class TrainConfig:
     ego_fraction: float = 1.0       # fraction of the ego clips used (Figure 6)
     robot_share: float = 0.2        # share of robot clips among video samples (rebalancing)
     aux: str = "mask"               # tokenizer auxiliary head: mask | flow | none (Table 7)
+    encoder: str = "vit"            # tokenizer patch encoder: vit | dinov2 (frozen, from --dinov2-dir)
+    dinov2_dir: str = ""            # local torch.hub directory holding DINOv2 (no download)
+    perceptual: str = "ssim"        # tokenizer perceptual loss: ssim | lpips (needs the lpips package)
     no_video_pretrain: bool = False  # start the policy's video expert from scratch
     log_every: int = 25             # steps between metrics.jsonl rows
     ckpt_every: int = 200           # steps between checkpoints
@@ -66,7 +69,7 @@ DEFAULT_STEPS = {"default": {"tokenizer": 1200, "video": 500, "policy": 4000},
 
 def model_configs(cfg, vocab):
     """Tokenizer and WAM configs for the preset."""
-    t = tok.TokenizerConfig(aux=cfg.aux)
+    t = tok.TokenizerConfig(aux=cfg.aux, encoder=cfg.encoder, dinov2_dir=cfg.dinov2_dir, perceptual=cfg.perceptual)
     w = wam.WAMConfig(mode=cfg.mode, vocab=vocab)
     if cfg.preset == "tiny":
         t = dataclasses.replace(t, dim=32, heads=2, decoder_layers=1, mask_dim=32)
@@ -623,6 +626,8 @@ def parse_config(argv=None):
               (0 < cfg.data_fraction <= 1, f"--data-fraction must be in (0, 1], got {cfg.data_fraction}"),
               (0 < cfg.ego_fraction <= 1, f"--ego-fraction must be in (0, 1], got {cfg.ego_fraction}"),
               (cfg.aux in ("mask", "flow", "none"), f"unknown --aux {cfg.aux!r}; choose mask, flow or none"),
+              (cfg.encoder in ("vit", "dinov2"), f"unknown --encoder {cfg.encoder!r}; choose vit or dinov2"),
+              (cfg.perceptual in ("ssim", "lpips"), f"unknown --perceptual {cfg.perceptual!r}; choose ssim or lpips"),
               (cfg.preset in DEFAULT_STEPS, f"unknown --preset {cfg.preset!r}; choose default or tiny"),
               (cfg.steps >= 0, f"--steps must be >= 0, got {cfg.steps}"),
               (cfg.device == "cpu" or torch.cuda.is_available(), f"--device {cfg.device} asked for, but CUDA is not available")]

@@ -7,10 +7,12 @@ and Figure 7), side by side for fast / joint / lawa.
   python evaluate.py --latent-intervention gaussian   # Table 5 (or: shuffle)
   python evaluate.py --imagine                     # imagined intentions + Figure 7 attention
   python evaluate.py --tokenizer                   # held-out tokenizer metrics
+  python evaluate.py --study                       # everything above, trained and run: results/
 
 Outputs go to runs/eval/ (eval_info.json, results.md, success.png, videos/).
 """
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -107,7 +109,7 @@ def find_policies(runs, modes):
 
 
 def evaluate_success(models, tasks, episodes, seed0, perturbation="none", severity=1.0, latent_hook=None,
-                     videos_dir=None, videos_per=1, desc="eval"):
+                     videos_dir=None, videos_per=1, desc="eval", exec_steps=EXEC_STEPS):
     """Every (mode, task, episode). Returns per-episode records."""
     from tqdm import tqdm
     records = []
@@ -120,7 +122,7 @@ def evaluate_success(models, tasks, episodes, seed0, perturbation="none", severi
             for i in range(episodes):
                 seed = seed0 + i
                 rec = videos_dir is not None and i < videos_per
-                r = rollout(model, task, seed, perturbation, severity, hook, record=rec)
+                r = rollout(model, task, seed, perturbation, severity, hook, record=rec, exec_steps=exec_steps)
                 if rec:
                     os.makedirs(videos_dir, exist_ok=True)
                     tag = "" if perturbation == "none" else f"_{perturbation}"
@@ -199,6 +201,15 @@ def measure_latency(fns, n=30, warmup=5):
     return {k: 1000 * float(np.median(v)) for k, v in times.items()}
 
 
+def chunk_flops(fn):
+    """Floating-point operations of one call (matmuls, convolutions and attention, as
+    torch's FlopCounterMode counts them): hardware-independent, unlike milliseconds."""
+    from torch.utils.flop_counter import FlopCounterMode
+    with FlopCounterMode(display=False) as counter:
+        fn()
+    return counter.get_total_flops()
+
+
 def latency(runs, n=30):
     """End to end (observation in, action chunk out) at the default config; random
     weights where no checkpoint exists: latency does not depend on the weights."""
@@ -218,8 +229,9 @@ def latency(runs, n=30):
             model = wam.WorldActionModel(wcfg).eval()
             source[mode] = "random init"
         fns[mode] = (lambda m: (lambda: m.predict_action_chunk(obs, obs["instruction"])))(model)
-    res = measure_latency(fns, n=n)
-    return {f"{m}_ms": v for m, v in res.items()}, source
+    res = {f"{m}_ms": v for m, v in measure_latency(fns, n=n).items()}
+    res.update({f"{m}_gflop": chunk_flops(fn) / 1e9 for m, fn in fns.items()})
+    return res, source
 
 
 # ----------------------------------------------------------------------------
@@ -316,7 +328,301 @@ def tokenizer_metrics(path, data="data", batches=8):
             s.weight = 1.0 / len(sources)
     sampler = tok.ClipSampler(sources, model.cfg.clip_frames, seed=123)
     torch.manual_seed(0)
-    return tok.evaluate_tokenizer(model, sampler, batches=batches)
+    res = tok.evaluate_tokenizer(model, sampler, batches=batches)
+    res["sources"] = {}
+    for s in sources:  # the same metrics per source: the policy only ever sees robot clips
+        torch.manual_seed(0)
+        one = tok.ClipSampler([dataclasses.replace(s, weight=1.0)], model.cfg.clip_frames, seed=123)
+        res["sources"][s.name] = tok.evaluate_tokenizer(model, one, batches=batches)
+    return res
+
+
+# ----------------------------------------------------------------------------
+# The study: the paper's comparisons at CPU scale, one resumable command
+# ----------------------------------------------------------------------------
+# Step and episode budgets per study preset. "default" is sized for 3 hours on 2 cores
+# (README, "The study"); "tiny" is for the tests.
+STUDY_BUDGETS = {
+    "default": dict(preset="default", seeds=(0, 1, 2), tasks=xarm_env.TASKS, tokenizer_steps=500,
+                    video_steps=300, policy_steps=850, episodes=6, perturb_episodes=2, latency_chunks=30),
+    "tiny": dict(preset="tiny", seeds=(0,), tasks=("drawer",), tokenizer_steps=0, video_steps=0,
+                 policy_steps=0, episodes=1, perturb_episodes=1, latency_chunks=3),
+}
+FEW_SHOT = 0.1
+# The paper's numbers (RoboCasa, Tables 3, 6, 7 and Figure 6), printed beside ours.
+PAPER = {"table1": {("fast", FEW_SHOT): 56.0, ("fast", 1.0): 76.3, ("joint", FEW_SHOT): 64.1,
+                    ("joint", 1.0): 78.8, ("lawa", FEW_SHOT): 65.6, ("lawa", 1.0): 80.8},
+         "table3_noego": {("fast", FEW_SHOT): 54.5, ("fast", 1.0): 74.6, ("joint", FEW_SHOT): 63.1,
+                          ("joint", 1.0): 78.3, ("lawa", FEW_SHOT): 59.7, ("lawa", 1.0): 76.3},
+         "table7": {"none": (54.5, 74.6), "+LA": (59.7, 76.3), "+LA+EP": (64.8, 79.3),
+                    "+LA+EP+Flow": (63.5, 78.6), "+LA+EP+Mask": (65.6, 80.8)},
+         "latency_ms": {"fast": 196.5, "joint": 593.1, "lawa": 338.5}}
+
+
+def study_plan(seeds):
+    """Every policy the study trains (deduplicated, by name) and which table cell each
+    fills. The variants' defaults are Table 1 cells, so they are trained once."""
+    cells = {}
+
+    def cell(mode, seed=0, fraction=1.0, no_ego=False, ego_fraction=1.0, aux="mask", aux_grad=0.0):
+        name = (f"{mode}_data{fraction:g}_seed{seed}" + ("_noego" if no_ego else "")
+                + (f"_ego{ego_fraction:g}" if ego_fraction < 1 else "") + ("" if aux == "mask" else f"_aux{aux}")
+                + (f"_grad{aux_grad:g}" if aux_grad else ""))
+        cells[name] = dict(mode=mode, seed=seed, data_fraction=fraction, no_ego=no_ego,
+                           ego_fraction=ego_fraction, aux=aux, aux_grad=aux_grad)
+        return name
+
+    settings = (FEW_SHOT, 1.0)
+    tables = {
+        "table1": {(m, f): [cell(m, s, f) for s in seeds] for f in settings for m in wam.MODES},
+        "table3": {(m, f, ego): cell(m, fraction=f, no_ego=not ego) for f in settings for m in wam.MODES
+                   for ego in (False, True)},
+        "figure6": {(m, e): cell(m, ego_fraction=e) for m in ("fast", "lawa") for e in (0.1, 0.5, 1.0)},
+        # Table 7's auxiliary losses shape the latent, as in the paper (aux_grad = 1).
+        "table7": {(row, f): cell(m, fraction=f, **kw) for f in settings for row, m, kw in (
+            ("none", "fast", dict(no_ego=True)), ("+LA", "lawa", dict(no_ego=True, aux="none")),
+            ("+LA+EP", "lawa", dict(aux="none")), ("+LA+EP+Flow", "lawa", dict(aux="flow", aux_grad=1.0)),
+            ("+LA+EP+Mask", "lawa", dict(aux="mask", aux_grad=1.0)))},
+    }
+    return cells, tables
+
+
+def _pretraining_jobs(cells):
+    """The tokenizers and video experts the cells need, each trained once."""
+    jobs = {}
+    for c in cells.values():
+        ego = dict(no_ego=c["no_ego"], ego_fraction=c["ego_fraction"])
+        v = train.TrainConfig(stage="video", **ego)
+        jobs[train.video_name(v)] = dict(stage="video", **ego)
+        if c["mode"] == "lawa":
+            aux = dict(aux=c["aux"], aux_grad=c["aux_grad"])
+            jobs[train.tokenizer_name(train.TrainConfig(stage="tokenizer", **aux, **ego))] = dict(
+                stage="tokenizer", **aux, **ego)
+    return jobs
+
+
+def _flags(d):
+    out = []
+    for k, v in d.items():
+        flag = "--" + k.replace("_", "-")
+        out += ([flag] if v is True else [f"--no-{flag[2:]}"] if v is False else [flag, str(v)])
+    return out
+
+
+def study(out, budget_name="default", data="data"):
+    """Train and evaluate every cell, then latency, interventions and perturbations;
+    write <out>/study.json, study.md and plots. Finished work is skipped on a rerun."""
+    b = STUDY_BUDGETS[budget_name]
+    cells, tables = study_plan(b["seeds"])
+    runs, cell_dir = os.path.join(out, "runs"), os.path.join(out, "cells")
+    os.makedirs(cell_dir, exist_ok=True)
+    common = {"preset": b["preset"], "runs": runs, "data": data}
+    # (name, estimated seconds, function) for every job; estimates only drive the ETA.
+    jobs = []
+    for name, j in _pretraining_jobs(cells).items():
+        steps = b[j["stage"] + "_steps"]
+        jobs.append((f"pretrain {name}", steps / 4.4 if j["stage"] == "tokenizer" else steps / 7.5,
+                     lambda name=name, j=j, steps=steps: _pretrain(name, {**common, **j, "steps": steps})))
+    for name, c in cells.items():
+        # measured: policy steps/s per mode, about 2 s per evaluated episode
+        est = b["policy_steps"] / {"fast": 5.4, "joint": 5.0, "lawa": 4.2}[c["mode"]]
+        est += 2 * len(b["tasks"]) * b["episodes"]
+        jobs.append((f"cell {name}", est, lambda name=name, c=c: _study_cell(name, c, b, common, cell_dir)))
+    jobs.append(("latency", 20, lambda: _study_extra(out, "latency", lambda: latency(runs="/nonexistent",
+                                                                                     n=b["latency_chunks"])[0])))
+    full = {m: tables["table1"][(m, 1.0)][0] for m in wam.MODES}
+    for kind in ("gaussian", "shuffle"):
+        jobs.append((f"latent {kind}", 4 * len(b["tasks"]) * b["episodes"] * len(b["seeds"]),
+                     lambda kind=kind: _study_extra(out, f"intervention_{kind}", lambda: _study_intervention(
+                         [n for n in tables["table1"][("lawa", 1.0)]], kind, b, runs))))
+    jobs.append(("perturbations", 2 * 3 * len(xarm_env.PERTURBATIONS) * len(b["tasks"]) * b["perturb_episodes"],
+                 lambda: _study_extra(out, "perturb", lambda: _study_perturb(full, b, runs))))
+    remaining = sum(e for _, e, _ in jobs)
+    ran_est, ran_s, t0 = 0.0, 0.0, time.time()
+    print(f"study ({budget_name}): {len(cells)} policies, {len(jobs)} jobs, estimated "
+          f"{remaining / 3600:.1f} h on 2 cores; results in {out}/", file=sys.stderr)
+    for i, (name, est, fn) in enumerate(jobs):
+        t = time.time()
+        try:
+            interrupted = fn() == "interrupted"
+        except KeyboardInterrupt:  # during an evaluation: that job's results are not written
+            interrupted = True
+        if interrupted:
+            print(f"study interrupted at {name}; rerun the same command to resume", file=sys.stderr)
+            return 130
+        dt, remaining = time.time() - t, remaining - est
+        if dt > 1:  # jobs found finished on a rerun take no time and say nothing about speed
+            ran_est, ran_s = ran_est + est, ran_s + dt
+        eta = remaining * (ran_s / ran_est if ran_est else 1.0)
+        print(f"[study {i + 1}/{len(jobs)}] {name}: {dt:.0f} s; elapsed {(time.time() - t0) / 60:.1f} min, "
+              f"ETA {eta / 60:.1f} min", file=sys.stderr)
+    results = study_results(out, cells, tables, b)
+    return 0 if results else 1
+
+
+def _pretrain(name, flags):
+    path = os.path.join(flags["runs"], name, "ckpt.pt")
+    if not (os.path.exists(path) and train.load_checkpoint(path).get("done")):
+        return _train(flags)
+
+
+def _train(flags):
+    rc = train.main(_flags(flags))
+    if rc == 130:
+        return "interrupted"
+    if rc != 0:
+        raise RuntimeError(f"train.py {' '.join(_flags(flags))} failed (exit {rc})")
+
+
+def _study_cell(name, c, b, common, cell_dir):
+    path = os.path.join(cell_dir, name + ".json")
+    if os.path.exists(path):
+        return None
+    run = os.path.join(common["runs"], name)
+    if _train({**common, **c, "stage": "policy", "steps": b["policy_steps"], "out": run}) == "interrupted":
+        return "interrupted"
+    model, _ = train.load_policy(os.path.join(run, "ckpt.pt"))
+    recs = evaluate_success({c["mode"]: model}, b["tasks"], b["episodes"], xarm_env.EVAL_SEED_OFFSET, desc=name)
+    train.write_json(path, {"cell": c, "records": recs, "success": aggregate(recs)[c["mode"]]})
+
+
+def _study_extra(out, name, fn):
+    path = os.path.join(out, "cells", name + ".json")
+    if not os.path.exists(path):
+        train.write_json(path, fn())
+
+
+def _study_intervention(names, kind, b, runs):
+    res = {}
+    for name in names:
+        model, _ = train.load_policy(os.path.join(runs, name, "ckpt.pt"))
+        hooks = {"unperturbed": None, "gaussian": lambda g: wam.gaussian_latent_hook(1.0, g),
+                 "shuffle": lambda g: wam.shuffle_latent_hook(model.cfg, g)}
+        for h in ("unperturbed", kind):
+            recs = evaluate_success({"lawa": model}, b["tasks"], b["episodes"], xarm_env.EVAL_SEED_OFFSET,
+                                    latent_hook=hooks[h], desc=f"{name} {h}")
+            res.setdefault(h, []).append(100 * float(np.mean([r["success"] for r in recs])))
+    return res
+
+
+def _study_perturb(full, b, runs):
+    models = {m: train.load_policy(os.path.join(runs, name, "ckpt.pt"))[0] for m, name in full.items()}
+    res = {}
+    for x in xarm_env.PERTURBATIONS:
+        recs = evaluate_success(models, b["tasks"], b["perturb_episodes"], xarm_env.EVAL_SEED_OFFSET, x,
+                                desc=f"perturb {x}")
+        for m, per in aggregate(recs).items():
+            res.setdefault(m, {})[x] = per["average"]["pc_success"]
+    return res
+
+
+def _mean_std(values):
+    return (float(np.mean(values)), float(np.std(values)) if len(values) > 1 else 0.0)
+
+
+def study_results(out, cells, tables, b):
+    """Tables (mean ± std over seeds, the paper beside), plots and study.json."""
+    sr = {}
+    for name in cells:
+        path = os.path.join(out, "cells", name + ".json")
+        if os.path.exists(path):
+            sr[name] = json.load(open(path))["success"]["average"]["pc_success"]
+    extra = {}
+    for name in ("latency", "intervention_gaussian", "intervention_shuffle", "perturb"):
+        path = os.path.join(out, "cells", name + ".json")
+        extra[name] = json.load(open(path)) if os.path.exists(path) else None
+    fmt = lambda v: f"{v[0]:.1f} ± {v[1]:.1f}" if isinstance(v, tuple) else ("—" if v is None else f"{v:.1f}")
+    get = lambda n: sr.get(n)
+    n_ep = len(b["tasks"]) * b["episodes"]
+    md = [f"# LAWA at CPU scale: the study\n\nBudget `{json.dumps({k: v for k, v in b.items()})}`. "
+          f"Success (%) over {len(b['tasks'])} tasks x {b['episodes']} held-out episodes = {n_ep} episodes "
+          f"per policy; RoboCasa numbers from the paper beside them.\n"]
+    t1 = {}
+    md.append("## Table 1: paradigms, few-shot (10% of demos) and full\n\n| mode | few-shot | paper | full | paper |"
+              "\n|---|---|---|---|---|")
+    for m in wam.MODES:
+        row = []
+        for f in (FEW_SHOT, 1.0):
+            vals = [sr[n] for n in tables["table1"][(m, f)] if n in sr]
+            t1[(m, f)] = _mean_std(vals) if vals else None
+            row += [fmt(t1[(m, f)]), fmt(PAPER["table1"][(m, f)])]
+        md.append(f"| {m} | " + " | ".join(row) + " |")
+    md.append(f"\nmean ± std over seeds {list(b['seeds'])}.\n")
+    md.append("## Table 3: egocentric pre-training\n\n| mode | few-shot w/o ego | w/ ego | full w/o ego | w/ ego |"
+              "\n|---|---|---|---|---|")
+    for m in wam.MODES:
+        md.append(f"| {m} | " + " | ".join(fmt(get(tables['table3'][(m, f, e)])) for f in (FEW_SHOT, 1.0)
+                                         for e in (False, True)) + " |")
+    md.append("\nseed 0; paper (w/o / w/ ego): fast 54.5/56.0 and 74.6/76.3, joint 63.1/64.1 and 78.3/78.8, "
+              "lawa 59.7/65.6 and 76.3/80.8.\n")
+    md.append("## Figure 6: fraction of egocentric video (full data)\n\n| mode | 10% | 50% | 100% |\n|---|---|---|---|")
+    for m in ("fast", "lawa"):
+        md.append(f"| {m} | " + " | ".join(fmt(get(tables['figure6'][(m, e)])) for e in (0.1, 0.5, 1.0)) + " |")
+    md.append("\nseed 0; paper: lawa 77.2 -> 80.8 (full), fast +1.0.\n")
+    md.append("## Table 7: components\n\n| LA | EP | AL | few-shot | paper | full | paper |\n"
+              "|---|---|---|---|---|---|---|")
+    for row, marks in (("none", ("", "", "")), ("+LA", ("x", "", "")), ("+LA+EP", ("x", "x", "")),
+                       ("+LA+EP+Flow", ("x", "x", "Flow")), ("+LA+EP+Mask", ("x", "x", "Mask"))):
+        p = PAPER["table7"][row]
+        md.append("| " + " | ".join(marks) + f" | {fmt(get(tables['table7'][(row, FEW_SHOT)]))} | {p[0]} | "
+                  f"{fmt(get(tables['table7'][(row, 1.0)]))} | {p[1]} |")
+    md.append("\nseed 0.\n")
+    if extra["latency"]:
+        lat = extra["latency"]
+        md.append("## Table 6: latency per action chunk (this CPU, batch 1)\n\n| mode | ms | GFLOP | paper (A800, ms) |"
+                  "\n|---|---|---|---|")
+        for m in wam.MODES:
+            md.append(f"| {m} | {lat[m + '_ms']:.1f} | {lat[m + '_gflop']:.3f} | {PAPER['latency_ms'][m]} |")
+        md.append(f"\nLAWA/Joint {lat['lawa_ms'] / lat['joint_ms']:.2f} in time, "
+                  f"{lat['lawa_gflop'] / lat['joint_gflop']:.2f} in compute (paper 0.57).\n")
+    for kind in ("gaussian", "shuffle"):
+        r = extra[f"intervention_{kind}"]
+        if r:
+            md.append(f"## Table 5: latent intervention, {kind}\n\n| input | SR (%) |\n|---|---|\n"
+                      f"| unperturbed | {fmt(_mean_std(r['unperturbed']))} |\n| {kind} | {fmt(_mean_std(r[kind]))} |\n")
+    if extra["perturb"]:
+        px = list(xarm_env.PERTURBATIONS)
+        md.append("## Table 2: zero-shot perturbations (full data, seed 0)\n\n| mode | " + " | ".join(px)
+                  + " |\n|---|" + "---|" * len(px))
+        for m, per in extra["perturb"].items():
+            md.append(f"| {m} | " + " | ".join(f"{per[x]:.1f}" for x in px) + " |")
+        md.append(f"\n{b['perturb_episodes']} episodes per task, mode and perturbation.\n")
+    text = "\n".join(md) + "\n"
+    with open(os.path.join(out, "study.md.tmp"), "w") as f:
+        f.write(text)
+    os.replace(os.path.join(out, "study.md.tmp"), os.path.join(out, "study.md"))
+    train.write_json(os.path.join(out, "study.json"), {
+        "budget": b, "success": sr, "table1": {f"{m}@{f:g}": v for (m, f), v in t1.items()}, **extra})
+    _study_plots(out, t1, extra["latency"], {k: get(v) for k, v in tables["figure6"].items()})
+    print(text)
+    return sr
+
+
+def _study_plots(out, t1, lat, fig6):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.4))
+    for m in wam.MODES:
+        pts = [(f, t1[(m, f)]) for f in (FEW_SHOT, 1.0) if t1.get((m, f))]
+        if pts:
+            axes[0].errorbar([100 * f for f, _ in pts], [v[0] for _, v in pts], [v[1] for _, v in pts],
+                             marker="o", capsize=3, label=m)
+    axes[0].set(xlabel="demos used (%)", ylabel="success (%)", title="Table 1", xscale="log")
+    for m in ("fast", "lawa"):
+        pts = [(e, v) for (mm, e), v in fig6.items() if mm == m and v is not None]
+        if pts:
+            axes[1].plot([100 * e for e, _ in pts], [v for _, v in pts], marker="o", label=m)
+    axes[1].set(xlabel="egocentric video used (%)", ylabel="success (%)", title="Figure 6")
+    if lat:
+        axes[2].bar(wam.MODES, [lat[m + "_ms"] for m in wam.MODES], color=["C0", "C1", "C2"])
+        axes[2].set(ylabel="ms per chunk", title="Table 6 (this CPU)")
+    for ax in axes[:2]:
+        ax.legend(), ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(os.path.join(out, "study.tmp.png"), dpi=110)
+    os.replace(os.path.join(out, "study.tmp.png"), os.path.join(out, "study.png"))
+    plt.close(fig)
 
 
 # ----------------------------------------------------------------------------
@@ -342,6 +648,11 @@ def main(argv=None):
     p.add_argument("--tokenizer-ckpt", default="", help="tokenizer checkpoint (default <runs>/tokenizer/ckpt.pt)")
     p.add_argument("--data", default="data", help="data root (for --tokenizer)")
     p.add_argument("--videos", type=int, default=1, help="rollout videos per mode and task")
+    p.add_argument("--exec-steps", type=int, default=EXEC_STEPS, help="actions executed per predicted chunk")
+    p.add_argument("--study", action="store_true", help="train and evaluate every comparison of the paper "
+                   "(Tables 1, 2, 3, 5, 6, 7, Figure 6) into --out (default results/); resumable")
+    p.add_argument("--study-budget", default="default", choices=sorted(STUDY_BUDGETS),
+                   help="step and episode budgets of the study (default: 3 hours on 2 cores)")
     p.add_argument("--json", action="store_true", help="print a JSON summary as the last line")
     a = p.parse_args(argv)
     modes = [m for m in a.modes.split(",") if m]
@@ -358,8 +669,12 @@ def main(argv=None):
             p.error(f"unknown perturbation {x!r}; choose from {', '.join(xarm_env.PERTURBATIONS)} or all")
     if a.episodes < 1:
         p.error("--episodes must be >= 1")
-    out = a.out or os.path.join(a.runs, "eval")
+    if not 1 <= a.exec_steps <= wam.WAMConfig.horizon:
+        p.error(f"--exec-steps must be in [1, {wam.WAMConfig.horizon}], got {a.exec_steps}")
+    out = a.out or ("results" if a.study else os.path.join(a.runs, "eval"))
     torch.set_num_threads(max(1, torch.get_num_threads()))
+    if a.study:
+        return study(out, a.study_budget, a.data)
     try:
         return run(a, modes, tasks, perturbs, out)
     except (FileNotFoundError, ValueError) as e:
@@ -371,19 +686,22 @@ def run(a, modes, tasks, perturbs, out):
     os.makedirs(out, exist_ok=True)
     if a.tokenizer:
         res = tokenizer_metrics(a.tokenizer_ckpt or os.path.join(a.runs, "tokenizer", "ckpt.pt"), a.data)
-        for k, v in res.items():
-            print(f"{k:<12} {v:.4f}")
+        keys = [k for k in res if k != "sources"]
+        print("| clips | " + " | ".join(keys) + " |\n|---|" + "---|" * len(keys))
+        for name, r in [("all (training mix)", res)] + list(res["sources"].items()):
+            print(f"| {name} | " + " | ".join(f"{r[k]:.4f}" for k in keys) + " |")
         train.write_json(os.path.join(out, "tokenizer_metrics.json"), res)
         if a.json:
             print(json.dumps(res))
         return 0
     if a.latency:
         res, source = latency(a.runs, a.latency_chunks)
-        print("| mode | latency per chunk (ms) | weights |\n|---|---|---|")
+        print("| mode | latency per chunk (ms) | GFLOP per chunk | weights |\n|---|---|---|---|")
         for m in wam.MODES:
-            print(f"| {m} | {res[m + '_ms']:.1f} | {source[m]} |")
-        print(f"LAWA/Joint = {res['lawa_ms'] / res['joint_ms']:.3f} (paper 0.571), "
-              f"LAWA/Fast = {res['lawa_ms'] / res['fast_ms']:.3f} (paper 1.72)")
+            print(f"| {m} | {res[m + '_ms']:.1f} | {res[m + '_gflop']:.3f} | {source[m]} |")
+        for unit, name in (("ms", "time"), ("gflop", "compute")):
+            print(f"{name}: LAWA/Joint = {res['lawa_' + unit] / res['joint_' + unit]:.3f} (paper 0.571), "
+                  f"LAWA/Fast = {res['lawa_' + unit] / res['fast_' + unit]:.3f} (paper 1.72)")
         train.write_json(os.path.join(out, "latency.json"), res)
         if a.json:
             print(json.dumps(res))
@@ -403,7 +721,8 @@ def run(a, modes, tasks, perturbs, out):
                  "shuffle": (lambda g: wam.shuffle_latent_hook(lawa["lawa"].cfg, g))}
         records = []
         for name in ("unperturbed", a.latent_intervention):
-            recs = evaluate_success(lawa, tasks, a.episodes, a.seed, latent_hook=hooks[name], desc=f"lawa {name}")
+            recs = evaluate_success(lawa, tasks, a.episodes, a.seed, latent_hook=hooks[name], desc=f"lawa {name}",
+                                    exec_steps=a.exec_steps)
             for r in recs:
                 r["intervention"] = name
             records += recs
@@ -415,7 +734,8 @@ def run(a, modes, tasks, perturbs, out):
         records = []
         for x in perturbs:
             recs = evaluate_success(models, tasks, a.episodes, a.seed, x, a.severity, desc=f"perturb {x}",
-                                    videos_dir=os.path.join(out, "videos"), videos_per=min(a.videos, 1))
+                                    videos_dir=os.path.join(out, "videos"), videos_per=min(a.videos, 1),
+                                    exec_steps=a.exec_steps)
             records += recs
             for mode, per in aggregate(recs).items():
                 summary.setdefault(mode, {})[x] = per["average"]["pc_success"]
@@ -430,7 +750,7 @@ def run(a, modes, tasks, perturbs, out):
         name = "perturb"
     else:
         records = evaluate_success(models, tasks, a.episodes, a.seed, videos_dir=os.path.join(out, "videos"),
-                                   videos_per=a.videos)
+                                   videos_per=a.videos, exec_steps=a.exec_steps)
         agg = aggregate(records)
         md.append(table(agg, "Success (Table 1)"))
         bar_chart(agg, os.path.join(out, "success.png"))
@@ -440,7 +760,7 @@ def run(a, modes, tasks, perturbs, out):
     text = "\n".join(md)
     print(text)
     info = {"per_episode": records, "aggregated": aggregate(records) if records else {}, "summary": summary,
-            "episodes": a.episodes, "seed": a.seed}
+            "episodes": a.episodes, "seed": a.seed, "exec_steps": a.exec_steps}
     train.write_json(os.path.join(out, f"{name}_info.json"), info)
     md_path = os.path.join(out, "results.md" if name == "eval" else f"{name}_results.md")
     with open(md_path + ".tmp", "w") as f:

@@ -43,9 +43,12 @@ class TokenizerConfig:
     aux: str = "mask"               # auxiliary head: mask | flow | none (Table 7)
     perceptual: str = "ssim"        # perceptual term: ssim (no weights needed) | lpips (needs `lpips`)
     lambda_perc: float = 0.5        # Eq. (2) weight of L_perc
+    lambda_mse: float = 10.0        # weight of an added squared error (L1 alone never beats copying; README)
     lambda_mask: float = 1.0        # Eq. (2) weight of L_mask (or of the flow loss)
+    aux_grad: float = 0.0           # share of the aux loss's gradient reaching the latent (paper: 1; README)
     refresh_every: int = 100        # steps between dead-code refreshes (runs through training)
     refresh_threshold: float = 0.015  # a code whose usage share falls below this is refreshed
+    l2_codes: bool = True           # quantise on the unit sphere (cosine distance); see NSVQ
     mask_dim: int = 64              # width of the SAM-style mask decoder
 
 
@@ -149,23 +152,37 @@ class NSVQ(nn.Module):
     Training: l = h + ||h - e*|| / ||n|| * n with n ~ N(0, I), so gradients reach
     both the encoder (through h) and the codebook (through ||h - e*||) with no
     codebook loss. Eval: the hard code l = e*.
+
+    With `l2` both h and the codes live on the unit sphere (cosine distance):
+    robot transitions are small next to egocentric ones (a static vs a moving
+    camera), and without it they all fall on the code nearest the origin.
     """
 
-    def __init__(self, num_codes, dim, threshold=0.015):
+    def __init__(self, num_codes, dim, threshold=0.015, l2=True):
         super().__init__()
         self.codebook = nn.Parameter(torch.randn(num_codes, dim) * 0.5)
-        self.threshold = threshold
+        self.threshold, self.l2 = threshold, l2
         self.register_buffer("usage", torch.zeros(num_codes))
         self._recent = None  # a batch of recent inputs: refreshed codes are drawn from it
 
+    def codes(self):  # (K, d_q)
+        return F.normalize(self.codebook, dim=-1) if self.l2 else self.codebook
+
+    def project(self, h):
+        return F.normalize(h, dim=-1) if self.l2 else h
+
     def nearest(self, h):  # h (..., d_q) -> indices (...)
-        d = (h.pow(2).sum(-1, keepdim=True) - 2 * h @ self.codebook.t()
-             + self.codebook.pow(2).sum(-1))                               # Eq. (1): ||h - e_j||^2
+        h, c = self.project(h), self.codes()
+        d = h.pow(2).sum(-1, keepdim=True) - 2 * h @ c.t() + c.pow(2).sum(-1)  # Eq. (1): ||h - e_j||^2
         return d.argmin(-1)
 
+    def lookup(self, idx):  # indices (...) -> codebook embeddings (..., d_q)
+        return self.codes()[idx]
+
     def forward(self, h):
+        h = self.project(h)
         idx = self.nearest(h)
-        q = self.codebook[idx]                                             # (..., d_q)
+        q = self.lookup(idx)                                               # (..., d_q)
         if not self.training:
             return q, idx
         with torch.no_grad():
@@ -212,6 +229,8 @@ class ForwardDecoder(nn.Module):
         self.blocks = nn.ModuleList(Block(cfg.dim, cfg.heads) for _ in range(cfg.decoder_layers))
         self.norm = nn.LayerNorm(cfg.dim)
         self.head = nn.Linear(cfg.dim, cfg.patch * cfg.patch * 3)
+        nn.init.zeros_(self.head.weight)  # start as "copy o_{k-1}": the latent must earn every change
+        nn.init.zeros_(self.head.bias)
 
     def forward(self, prev_frame, prev_tokens, latent):
         # prev_frame (B, 3, H, W), prev_tokens (B, N, D), latent (B, L, d_q)
@@ -221,7 +240,9 @@ class ForwardDecoder(nn.Module):
             x = b(x)
         tokens = self.norm(x[:, :N])                                                   # (B, N, D)
         delta = unpatchify(self.head(tokens), self.cfg.patch, 3)
-        return (prev_frame + delta).clamp(0, 1), tokens
+        pred = prev_frame + delta
+        # Clamping in training would zero the gradient of saturated pixels for good.
+        return (pred if self.training else pred.clamp(0, 1)), tokens
 
 
 class TwoWayBlock(nn.Module):
@@ -377,7 +398,7 @@ class LatentActionTokenizer(nn.Module):
         self.compress = nn.Sequential(nn.Conv2d(cfg.dim, cfg.dim, k // 2 if k > 1 else 1, k // 2 if k > 1 else 1),
                                       nn.GELU(), nn.Conv2d(cfg.dim, cfg.code_dim, 2 if k > 1 else 1,
                                                            2 if k > 1 else 1))
-        self.nsvq = NSVQ(cfg.codebook_size, cfg.code_dim, cfg.refresh_threshold)
+        self.nsvq = NSVQ(cfg.codebook_size, cfg.code_dim, cfg.refresh_threshold, cfg.l2_codes)
         self.decoder = ForwardDecoder(cfg)
         self.aux = (MaskDecoder(cfg, 1) if cfg.aux == "mask" else MaskDecoder(cfg, 2) if cfg.aux == "flow"
                     else None)
@@ -408,7 +429,7 @@ class LatentActionTokenizer(nn.Module):
         codebook embeddings l (B, T-1, L, d_q)): the latent-action targets."""
         h = self.transitions(frames)
         idx = self.nsvq.nearest(h)
-        return idx, self.nsvq.codebook[idx]
+        return idx, self.nsvq.lookup(idx)
 
     @torch.no_grad()
     def decode(self, prev_frame, latent):
@@ -433,19 +454,25 @@ class LatentActionTokenizer(nn.Module):
         valid = torch.ones(B, T - 1, device=frames.device) if valid is None else valid.float()
         v = valid.flatten()
         l1 = (pred - target).abs().mean((1, 2, 3))
+        mse = (pred - target).pow(2).mean((1, 2, 3))
         perc = self.perc(pred, target) if self.perc is not None else ssim_loss(pred, target)
         aux = torch.zeros_like(l1)
+        # The aux head's prompt: the latent, with only `aux_grad` of the aux gradient
+        # flowing back into it (at CPU scale the full gradient drowns reconstruction).
+        prompt = latent.flatten(0, 1)
+        prompt = prompt.detach() + cfg.aux_grad * (prompt - prompt.detach())
         if self.aux is not None and self.aux.out_channels == 1 and masks is not None:
-            logits, iou = self.aux(tokens.detach(), latent.flatten(0, 1))
+            logits, iou = self.aux(tokens.detach(), prompt)
             aux = mask_loss(logits[:, 0], iou, masks[:, 1:].flatten(0, 1).float())
         elif self.aux is not None and self.aux.out_channels == 2:
-            logits, _ = self.aux(tokens.detach(), latent.flatten(0, 1))
+            logits, _ = self.aux(tokens.detach(), prompt)
             aux = (logits - farneback_flow(prev, target)).abs().mean((1, 2, 3))
-        per = l1 + cfg.lambda_perc * perc + cfg.lambda_mask * aux        # Eq. (2), per transition
+        per = l1 + cfg.lambda_mse * mse + cfg.lambda_perc * perc + cfg.lambda_mask * aux  # Eq. (2), per transition
         denom = v.sum().clamp(min=1)
         loss = (per * v).sum() / denom
         with torch.no_grad():
-            logs = {k: float((x * v).sum() / denom) for k, x in (("l1", l1), ("perc", perc), ("aux", aux))}
+            terms = (("l1", l1), ("mse", mse), ("perc", perc), ("aux", aux))
+            logs = {k: float((x * v).sum() / denom) for k, x in terms}
         return loss, dict(logs, indices=idx)
 
 

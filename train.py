@@ -52,6 +52,7 @@ class TrainConfig:
     ego_fraction: float = 1.0       # fraction of the ego clips used (Figure 6)
     robot_share: float = 0.2        # share of robot clips among video samples (rebalancing)
     aux: str = "mask"               # tokenizer auxiliary head: mask | flow | none (Table 7)
+    aux_grad: float = 0.0           # share of the aux loss's gradient reaching the latent (paper: 1)
     encoder: str = "vit"            # tokenizer patch encoder: vit | dinov2 (frozen, from --dinov2-dir)
     dinov2_dir: str = ""            # local torch.hub directory holding DINOv2 (no download)
     perceptual: str = "ssim"        # tokenizer perceptual loss: ssim | lpips (needs the lpips package)
@@ -69,7 +70,8 @@ DEFAULT_STEPS = {"default": {"tokenizer": 1200, "video": 500, "policy": 4000},
 
 def model_configs(cfg, vocab):
     """Tokenizer and WAM configs for the preset."""
-    t = tok.TokenizerConfig(aux=cfg.aux, encoder=cfg.encoder, dinov2_dir=cfg.dinov2_dir, perceptual=cfg.perceptual)
+    t = tok.TokenizerConfig(aux=cfg.aux, aux_grad=cfg.aux_grad, encoder=cfg.encoder, dinov2_dir=cfg.dinov2_dir,
+                            perceptual=cfg.perceptual)
     w = wam.WAMConfig(mode=cfg.mode, vocab=vocab)
     if cfg.preset == "tiny":
         t = dataclasses.replace(t, dim=32, heads=2, decoder_layers=1, mask_dim=32)
@@ -79,12 +81,17 @@ def model_configs(cfg, vocab):
     return t, w
 
 
+def _ego_suffix(cfg):
+    return "_noego" if cfg.no_ego else (f"_ego{cfg.ego_fraction:g}" if cfg.ego_fraction < 1 else "")
+
+
 def tokenizer_name(cfg):
-    return "tokenizer" + ("_noego" if cfg.no_ego else "") + ("" if cfg.aux == "mask" else f"_{cfg.aux}")
+    return ("tokenizer" + _ego_suffix(cfg) + ("" if cfg.aux == "mask" else f"_{cfg.aux}")
+            + (f"_grad{cfg.aux_grad:g}" if cfg.aux_grad and cfg.aux != "none" else ""))
 
 
 def video_name(cfg):
-    return "video" + ("_noego" if cfg.no_ego else "")
+    return "video" + _ego_suffix(cfg)
 
 
 def run_dir(cfg):
@@ -626,6 +633,7 @@ def parse_config(argv=None):
               (0 < cfg.data_fraction <= 1, f"--data-fraction must be in (0, 1], got {cfg.data_fraction}"),
               (0 < cfg.ego_fraction <= 1, f"--ego-fraction must be in (0, 1], got {cfg.ego_fraction}"),
               (cfg.aux in ("mask", "flow", "none"), f"unknown --aux {cfg.aux!r}; choose mask, flow or none"),
+              (0 <= cfg.aux_grad <= 1, f"--aux-grad must be in [0, 1], got {cfg.aux_grad}"),
               (cfg.encoder in ("vit", "dinov2"), f"unknown --encoder {cfg.encoder!r}; choose vit or dinov2"),
               (cfg.perceptual in ("ssim", "lpips"), f"unknown --perceptual {cfg.perceptual!r}; choose ssim or lpips"),
               (cfg.preset in DEFAULT_STEPS, f"unknown --preset {cfg.preset!r}; choose default or tiny"),

@@ -51,7 +51,10 @@ def test_latency_option():
     p = run_script("evaluate.py", "--latency", "--latency-chunks", "5", "--runs", "/nonexistent", "--json",
                    "--out", "/tmp/lawa_latency_test")
     res = _last_json(p)
-    assert set(res) == {"fast_ms", "joint_ms", "lawa_ms"} and all(v > 0 for v in res.values())
+    assert set(res) == {f"{m}_{u}" for m in ("fast", "joint", "lawa") for u in ("ms", "gflop")}
+    assert all(v > 0 for v in res.values())
+    # Compute does not depend on the machine: imagining latents costs less than imagining video.
+    assert res["fast_gflop"] < res["lawa_gflop"] < res["joint_gflop"]
 
 
 def test_perturb_and_interventions(tiny_runs, tmp_path):
@@ -72,7 +75,9 @@ def test_imagine_and_tokenizer(tiny_runs, tiny_data, tmp_path):
     p = run_script("evaluate.py", "--runs", str(tiny_runs), "--tokenizer", "--data", str(tiny_data), "--json",
                    "--out", str(tmp_path))
     res = _last_json(p)
-    assert {"l1_true", "l1_shuffled", "l1_copy", "mask_iou", "code_usage", "perplexity"} == set(res)
+    keys = {"l1_true", "l1_shuffled", "l1_copy", "mask_iou", "code_usage", "perplexity"}
+    assert keys | {"sources"} == set(res) and all(keys == set(r) for r in res["sources"].values())
+    assert set(res["sources"]) == {"robot", "ego"}
 
 
 def test_missing_and_corrupt_checkpoints(tmp_path):
@@ -85,3 +90,35 @@ def test_missing_and_corrupt_checkpoints(tmp_path):
     assert p.returncode == 1 and "corrupt" in last and "ckpt.pt" in last
     p = run_script("evaluate.py", "--perturb", "earthquake", check=False)
     assert p.returncode == 2 and "unknown perturbation" in p.stderr
+
+
+def test_study_plan_covers_the_papers_comparisons():
+    cells, tables = evaluate.study_plan((0, 1, 2))
+    assert all(len(v) == 3 for v in tables["table1"].values()) and len(tables["table1"]) == 6
+    # Variants at their defaults are the Table 1 cells, trained once.
+    assert tables["table3"][("lawa", 1.0, True)] == tables["table1"][("lawa", 1.0)][0]
+    assert tables["figure6"][("fast", 1.0)] == tables["table1"][("fast", 1.0)][0]
+    assert tables["table7"][("none", 1.0)] == tables["table3"][("fast", 1.0, False)]
+    assert cells[tables["table7"][("+LA+EP+Flow", 0.1)]] == dict(mode="lawa", seed=0, data_fraction=0.1, no_ego=False,
+                                                                  ego_fraction=1.0, aux="flow", aux_grad=1.0)
+    assert cells[tables["table7"][("+LA+EP", 1.0)]]["aux"] == "none"
+    pre = evaluate._pretraining_jobs(cells)
+    assert {"tokenizer", "tokenizer_noego_none", "tokenizer_flow_grad1", "tokenizer_grad1", "tokenizer_ego0.1",
+            "video_ego0.5"} <= set(pre)
+
+
+def test_study_runs_and_resumes(tiny_data, tmp_path):
+    out = tmp_path / "results"
+    args = ("evaluate.py", "--study", "--study-budget", "tiny", "--data", str(tiny_data), "--out", str(out))
+    p = run_script(*args, timeout=900)
+    for f in ("study.md", "study.json", "study.png"):
+        assert (out / f).exists(), f
+    res = json.load(open(out / "study.json"))
+    cells, _ = evaluate.study_plan((0,))
+    assert set(res["success"]) == set(cells) and all(0 <= v <= 100 for v in res["success"].values())
+    assert res["latency"]["lawa_gflop"] < res["latency"]["joint_gflop"] and res["perturb"]
+    assert "Table 7" in (out / "study.md").read_text()
+    # A rerun finds every job done and trains nothing.
+    t0 = time.time()
+    p = run_script(*args, timeout=300)
+    assert "policy" not in p.stderr and time.time() - t0 < 120

@@ -13,25 +13,29 @@ def tiny_cfg(**kw):
     return tok.TokenizerConfig(**{**dict(dim=32, heads=2, decoder_layers=1, mask_dim=32), **kw})
 
 
-def test_nsvq_gradients_and_hard_codes():
+@pytest.mark.parametrize("l2", [True, False])
+def test_nsvq_gradients_and_hard_codes(l2):
     torch.manual_seed(0)
-    q = tok.NSVQ(8, 4)
+    q = tok.NSVQ(8, 4, l2=l2)
     h = torch.randn(16, 4, requires_grad=True)
     out, idx = q(h)
     out.pow(2).sum().backward()
     assert h.grad is not None and h.grad.abs().sum() > 0
     assert q.codebook.grad is not None and q.codebook.grad[idx.unique()].abs().sum() > 0
-    assert not torch.allclose(out, q.codebook[idx])  # noise substitution, not the code itself
+    assert not torch.allclose(out, q.lookup(idx))  # noise substitution, not the code itself
     q.eval()
     hard, idx2 = q(h)
-    assert torch.equal(hard, q.codebook[idx2])
-    d = torch.cdist(h, q.codebook)
-    assert torch.equal(idx2, d.argmin(-1))  # Eq. (1): nearest entry
+    assert torch.equal(hard, q.lookup(idx2))
+    norm = (lambda x: x / x.norm(dim=-1, keepdim=True)) if l2 else (lambda x: x)
+    d = torch.cdist(norm(h), norm(q.codebook))
+    assert torch.equal(idx2, d.argmin(-1))  # Eq. (1): nearest entry (on the unit sphere with l2)
+    if l2:  # the scale of h does not decide its code
+        assert torch.equal(q(h * 0.01)[1], idx2) and torch.allclose(hard.norm(dim=-1), torch.ones(16))
 
 
 def test_refresh_replaces_dead_codes():
     torch.manual_seed(0)
-    q = tok.NSVQ(8, 4, threshold=0.015)
+    q = tok.NSVQ(8, 4, threshold=0.015, l2=False)
     q.codebook.data[1:] += 100.0  # only code 0 is ever nearest
     before = q.codebook.detach().clone()
     for _ in range(3):
@@ -79,7 +83,7 @@ def test_training_losses_and_api():
         assert torch.isfinite(loss) and (logs["aux"] > 0) == (aux != "none")
     m.eval()
     idx, lat = m.encode(frames)
-    assert idx.shape == (2, 4, 4) and lat.shape == (2, 4, 4, 32) and torch.equal(lat, m.nsvq.codebook[idx])
+    assert idx.shape == (2, 4, 4) and lat.shape == (2, 4, 4, 32) and torch.equal(lat, m.nsvq.lookup(idx))
     nxt, mask = m.decode(frames[:, 0], lat[:, 0])
     assert nxt.shape == (2, 3, 64, 64) and mask is None
 
@@ -154,3 +158,21 @@ def test_dinov2_loading_path_with_a_stand_in(tmp_path):
     assert m.encoder.proj.weight.grad is not None
     with pytest.raises(FileNotFoundError, match="dinov2"):
         tok.LatentActionTokenizer(tiny_cfg(encoder="dinov2", dinov2_dir=str(tmp_path / "missing")))
+
+
+@pytest.mark.parametrize("aux", ["mask", "flow"])
+def test_aux_gradient_reaches_the_latent_only_when_asked(aux):
+    """aux_grad = 0: the aux head reads the latent but does not shape it; 1: the paper's
+    setting. At initialisation the decoder's head is zero, so reconstruction sends no
+    gradient to the latent yet: whatever reaches the encoder's compression came through
+    the aux head."""
+    frames, masks = torch.rand(2, 3, 3, 64, 64), torch.rand(2, 3, 64, 64) > 0.5
+    grads = {}
+    for g in (0.0, 1.0):
+        torch.manual_seed(0)
+        m = tok.LatentActionTokenizer(tiny_cfg(aux=aux, aux_grad=g, clip_frames=3))
+        loss, _ = m(frames, masks)
+        loss.backward()
+        grads[g] = m.compress[0].weight.grad
+    assert grads[0.0] is None or grads[0.0].abs().max() == 0
+    assert grads[1.0] is not None and grads[1.0].abs().max() > 0

@@ -532,9 +532,9 @@ def study_results(out, cells, tables, b):
         path = os.path.join(out, "cells", name + ".json")
         extra[name] = json.load(open(path)) if os.path.exists(path) else None
     fmt = lambda v: f"{v[0]:.1f} ± {v[1]:.1f}" if isinstance(v, tuple) else ("—" if v is None else f"{v:.1f}")
-    get = lambda n: sr.get(n)
+    get = sr.get
     n_ep = len(b["tasks"]) * b["episodes"]
-    md = [f"# LAWA at CPU scale: the study\n\nBudget `{json.dumps({k: v for k, v in b.items()})}`. "
+    md = [f"# LAWA at CPU scale: the study\n\nBudget `{json.dumps(b)}`. "
           f"Success (%) over {len(b['tasks'])} tasks x {b['episodes']} held-out episodes = {n_ep} episodes "
           f"per policy; RoboCasa numbers from the paper beside them.\n"]
     t1 = {}
@@ -548,13 +548,13 @@ def study_results(out, cells, tables, b):
             row += [fmt(t1[(m, f)]), fmt(PAPER["table1"][(m, f)])]
         md.append(f"| {m} | " + " | ".join(row) + " |")
     md.append(f"\nmean ± std over seeds {list(b['seeds'])}.\n")
-    md.append("## Table 3: egocentric pre-training\n\n| mode | few-shot w/o ego | w/ ego | full w/o ego | w/ ego |"
-              "\n|---|---|---|---|---|")
+    md.append("## Table 3: egocentric pre-training (paper in brackets)\n\n"
+              "| mode | few-shot w/o ego | w/ ego | full w/o ego | w/ ego |\n|---|---|---|---|---|")
     for m in wam.MODES:
-        md.append(f"| {m} | " + " | ".join(fmt(get(tables['table3'][(m, f, e)])) for f in (FEW_SHOT, 1.0)
-                                         for e in (False, True)) + " |")
-    md.append("\nseed 0; paper (w/o / w/ ego): fast 54.5/56.0 and 74.6/76.3, joint 63.1/64.1 and 78.3/78.8, "
-              "lawa 59.7/65.6 and 76.3/80.8.\n")
+        paper = lambda f, e: PAPER["table1" if e else "table3_noego"][(m, f)]
+        md.append(f"| {m} | " + " | ".join(f"{fmt(get(tables['table3'][(m, f, e)]))} ({paper(f, e)})"
+                                         for f in (FEW_SHOT, 1.0) for e in (False, True)) + " |")
+    md.append("\nseed 0.\n")
     md.append("## Figure 6: fraction of egocentric video (full data)\n\n| mode | 10% | 50% | 100% |\n|---|---|---|---|")
     for m in ("fast", "lawa"):
         md.append(f"| {m} | " + " | ".join(fmt(get(tables['figure6'][(m, e)])) for e in (0.1, 0.5, 1.0)) + " |")

@@ -428,8 +428,9 @@ def study(out, budget_name="default", data="data"):
         est = b["policy_steps"] / {"fast": 5.4, "joint": 5.0, "lawa": 4.2}[c["mode"]]
         est += 2 * len(b["tasks"]) * b["episodes"]
         jobs.append((f"cell {name}", est, lambda name=name, c=c: _study_cell(name, c, b, common, cell_dir)))
-    jobs.append(("latency", 20, lambda: _study_extra(out, "latency", lambda: latency(runs="/nonexistent",
-                                                                                     n=b["latency_chunks"])[0])))
+    # Latency does not depend on the weights: random-init models at the default config
+    # (no <runs>/<mode>/ckpt.pt exists under the study's runs, which are named by cell).
+    jobs.append(("latency", 20, lambda: _study_extra(out, "latency", lambda: latency(runs, b["latency_chunks"])[0])))
     full = {m: tables["table1"][(m, 1.0)][0] for m in wam.MODES}
     for kind in ("gaussian", "shuffle"):
         jobs.append((f"latent {kind}", 4 * len(b["tasks"]) * b["episodes"] * len(b["seeds"]),

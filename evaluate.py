@@ -179,10 +179,7 @@ def bar_chart(agg, path):
         ax.bar(x, v, w, yerr=[lo, hi], capsize=2, label=mode)
     ax.set_xticks(np.arange(len(tasks)) + w * (len(agg) - 1) / 2, tasks)
     ax.set_ylabel("success (%)"), ax.set_ylim(0, 105), ax.legend(), ax.grid(axis="y", alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path[:-4] + ".tmp.png", dpi=110)
-    os.replace(path[:-4] + ".tmp.png", path)
-    plt.close(fig)
+    train.save_figure(fig, path)
 
 
 # ----------------------------------------------------------------------------
@@ -199,6 +196,12 @@ def measure_latency(fns, n=30, warmup=5):
             if i >= warmup:
                 times[k].append(dt)
     return {k: 1000 * float(np.median(v)) for k, v in times.items()}
+
+
+def latent_hooks(cfg, sigma=1.0):
+    """Table 5's inputs: {name: (generator -> hook on the model-visible latent) or None}."""
+    return {"unperturbed": None, "gaussian": lambda g: wam.gaussian_latent_hook(sigma, g),
+            "shuffle": lambda g: wam.shuffle_latent_hook(cfg, g)}
 
 
 def chunk_flops(fn):
@@ -497,8 +500,7 @@ def _study_intervention(names, kind, b, runs):
     res = {}
     for name in names:
         model, _ = train.load_policy(os.path.join(runs, name, "ckpt.pt"))
-        hooks = {"unperturbed": None, "gaussian": lambda g: wam.gaussian_latent_hook(1.0, g),
-                 "shuffle": lambda g: wam.shuffle_latent_hook(model.cfg, g)}
+        hooks = latent_hooks(model.cfg)
         for h in ("unperturbed", kind):
             recs = evaluate_success({"lawa": model}, b["tasks"], b["episodes"], xarm_env.EVAL_SEED_OFFSET,
                                     latent_hook=hooks[h], desc=f"{name} {h}")
@@ -589,9 +591,7 @@ def study_results(out, cells, tables, b):
             md.append(f"| {m} | " + " | ".join(f"{per[x]:.1f}" for x in px) + " |")
         md.append(f"\n{b['perturb_episodes']} episodes per task, mode and perturbation.\n")
     text = "\n".join(md) + "\n"
-    with open(os.path.join(out, "study.md.tmp"), "w") as f:
-        f.write(text)
-    os.replace(os.path.join(out, "study.md.tmp"), os.path.join(out, "study.md"))
+    train.write_text(os.path.join(out, "study.md"), text)
     train.write_json(os.path.join(out, "study.json"), {
         "budget": b, "success": sr, "table1": {f"{m}@{f:g}": v for (m, f), v in t1.items()}, **extra})
     _study_plots(out, t1, extra["latency"], {k: get(v) for k, v in tables["figure6"].items()})
@@ -620,10 +620,7 @@ def _study_plots(out, t1, lat, fig6):
         axes[2].set(ylabel="ms per chunk", title="Table 6 (this CPU)")
     for ax in axes[:2]:
         ax.legend(), ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(os.path.join(out, "study.tmp.png"), dpi=110)
-    os.replace(os.path.join(out, "study.tmp.png"), os.path.join(out, "study.png"))
-    plt.close(fig)
+    train.save_figure(fig, os.path.join(out, "study.png"))
 
 
 # ----------------------------------------------------------------------------
@@ -674,11 +671,9 @@ def main(argv=None):
         p.error(f"--exec-steps must be in [1, {wam.WAMConfig.horizon}], got {a.exec_steps}")
     out = a.out or ("results" if a.study else os.path.join(a.runs, "eval"))
     torch.set_num_threads(max(1, torch.get_num_threads()))
-    if a.study:
-        return study(out, a.study_budget, a.data)
     try:
-        return run(a, modes, tasks, perturbs, out)
-    except (FileNotFoundError, ValueError) as e:
+        return study(out, a.study_budget, a.data) if a.study else run(a, modes, tasks, perturbs, out)
+    except (FileNotFoundError, ValueError, RuntimeError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
 
@@ -717,9 +712,7 @@ def run(a, modes, tasks, perturbs, out):
         if "lawa" not in models:
             raise FileNotFoundError(f"--latent-intervention needs a lawa policy at {a.runs}/lawa/ckpt.pt")
         lawa = {"lawa": models["lawa"]}
-        hooks = {"unperturbed": None,
-                 "gaussian": (lambda g: wam.gaussian_latent_hook(a.sigma, g)),
-                 "shuffle": (lambda g: wam.shuffle_latent_hook(lawa["lawa"].cfg, g))}
+        hooks = latent_hooks(lawa["lawa"].cfg, a.sigma)
         records = []
         for name in ("unperturbed", a.latent_intervention):
             recs = evaluate_success(lawa, tasks, a.episodes, a.seed, latent_hook=hooks[name], desc=f"lawa {name}",
@@ -764,9 +757,7 @@ def run(a, modes, tasks, perturbs, out):
             "episodes": a.episodes, "seed": a.seed, "exec_steps": a.exec_steps}
     train.write_json(os.path.join(out, f"{name}_info.json"), info)
     md_path = os.path.join(out, "results.md" if name == "eval" else f"{name}_results.md")
-    with open(md_path + ".tmp", "w") as f:
-        f.write(text + "\n")
-    os.replace(md_path + ".tmp", md_path)
+    train.write_text(md_path, text + "\n")
     if a.json:
         print(json.dumps(summary))
     return 0

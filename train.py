@@ -124,10 +124,23 @@ def load_checkpoint(path):
 def write_json(path, obj):
     if torch.distributed.is_initialized() and torch.distributed.get_rank() != 0:
         return  # one writer per run
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
-        json.dump(obj, f, indent=2)
-    os.replace(tmp, path)
+    write_text(path, json.dumps(obj, indent=2))
+
+
+def write_text(path, text):
+    """Written to a temporary file, then renamed: never half-written on disk."""
+    with open(path + ".tmp", "w") as f:
+        f.write(text)
+    os.replace(path + ".tmp", path)
+
+
+def save_figure(fig, path):
+    """A matplotlib figure as PNG, atomically; the figure is closed."""
+    import matplotlib.pyplot as plt
+    fig.tight_layout()
+    fig.savefig(path + ".tmp.png", dpi=110)
+    os.replace(path + ".tmp.png", path)
+    plt.close(fig)
 
 
 class Interrupted(Exception):
@@ -170,10 +183,7 @@ def plot_losses(metrics_path, png_path, keys):
         if pts:
             ax.plot(*zip(*pts), label=k)
     ax.set_xlabel("step"), ax.set_ylabel("loss"), ax.set_yscale("log"), ax.legend(), ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(png_path + ".tmp.png", dpi=110)
-    os.replace(png_path + ".tmp.png", png_path)
-    plt.close(fig)
+    save_figure(fig, png_path)
 
 
 def ddp_setup(cfg):

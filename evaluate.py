@@ -7,6 +7,7 @@ and Figure 7), side by side for fast / joint / lawa.
   python evaluate.py --latent-intervention gaussian   # Table 5 (or: shuffle)
   python evaluate.py --imagine                     # imagined intentions + Figure 7 attention
   python evaluate.py --tokenizer                   # held-out tokenizer metrics
+  python evaluate.py --heading                     # does the first chunk head where the expert does?
   python evaluate.py --study                       # everything above, trained and run: results/
 
 Outputs go to runs/eval/ (eval_info.json, results.md, success.png, videos/).
@@ -77,6 +78,34 @@ def rollout(model, task, seed, perturbation="none", severity=1.0, latent_hook=No
         frames.append(np.concatenate([obs["base"], obs["wrist"]], 1))
     env.close()
     return {"success": success, "steps": t + 1, "unstable": unstable, "frames": frames if record else None}
+
+
+def heading_agreement(model, task, seeds):
+    """Where does the first chunk go? From the same reset: the cosine between the
+    horizontal (xy) end-effector displacement of the policy's first chunk (the sum of
+    its H actions) and that of the expert's first H actions. The vertical part is left
+    out: it is the same in every episode. Returns (policy, blind): `blind` scores the
+    expert's mean displacement over these seeds, what a policy that ignores its images
+    could at best reach. No rollouts, so it is a cheap test of whether the policy
+    localises its first target from pixels."""
+    env = xarm_env.make_env(task)
+    H, d_policy, d_expert = model.cfg.horizon, [], []
+    for s in seeds:
+        env.reset(seed=s)
+        expert, d = xarm_env.Expert(env), np.zeros(2)
+        for _ in range(H):
+            a = expert.act()
+            d += a[:2]
+            env.step(a)
+        d_expert.append(d)
+        obs, _ = env.reset(seed=s)
+        chunk = model.predict_action_chunk(obs, obs["instruction"], generator=torch.Generator().manual_seed(s))[0]
+        d_policy.append(chunk[:, :2].sum(0))
+    env.close()
+    cos = lambda u, v: float(u @ v / (np.linalg.norm(u) * np.linalg.norm(v) + 1e-9))
+    mean = np.mean(d_expert, 0)
+    return (float(np.mean([cos(p, e) for p, e in zip(d_policy, d_expert)])),
+            float(np.mean([cos(mean, e) for e in d_expert])))
 
 
 def write_video(path, frames, fps=10, scale=4):
@@ -645,6 +674,8 @@ def main(argv=None):
     p.add_argument("--tokenizer", action="store_true", help="held-out tokenizer metrics")
     p.add_argument("--tokenizer-ckpt", default="", help="tokenizer checkpoint (default <runs>/tokenizer/ckpt.pt)")
     p.add_argument("--data", default="data", help="data root (for --tokenizer)")
+    p.add_argument("--heading", action="store_true", help="first-chunk heading agreement with the expert, "
+                   "on --episodes held-out and as many training seeds")
     p.add_argument("--videos", type=int, default=1, help="rollout videos per mode and task")
     p.add_argument("--exec-steps", type=int, default=EXEC_STEPS, help="actions executed per predicted chunk")
     p.add_argument("--study", action="store_true", help="train and evaluate every comparison of the paper "
@@ -703,6 +734,23 @@ def run(a, modes, tasks, perturbs, out):
             print(json.dumps(res))
         return 0
     models = find_policies(a.runs, modes)
+    if a.heading:
+        res, blind = {}, {}
+        for m, model in models.items():
+            for split, s0 in (("held_out", a.seed), ("training", 0)):
+                for t in tasks:
+                    pol, bl = heading_agreement(model, t, range(s0, s0 + a.episodes))
+                    res.setdefault(m, {}).setdefault(split, {})[t] = pol
+                    blind.setdefault(split, {})[t] = bl  # the same for every mode
+        res["blind"] = blind
+        print("| policy | seeds | " + " | ".join(tasks) + " |\n|---|---|" + "---|" * len(tasks))
+        for m, r in res.items():
+            for split, per in r.items():
+                print(f"| {m} | {split} | " + " | ".join(f"{per[t]:.2f}" for t in tasks) + " |")
+        train.write_json(os.path.join(out, "heading.json"), res)
+        if a.json:
+            print(json.dumps(res))
+        return 0
     if a.imagine:
         for path in imagine(models, a.runs, os.path.join(out, "imagine"), tasks, a.seed):
             print("wrote", path)

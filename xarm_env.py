@@ -814,71 +814,101 @@ def _atomic_json(path, obj):
     os.replace(tmp, path)
 
 
+def _collect_task(job):
+    """One task's demos, episode files first_index, first_index + 1, ...: the expert
+    runs from `seed` on and its successful episodes are kept. Files already on disk
+    are kept (resume). Returns (task, kept seeds, states, actions)."""
+    task, first_index, n, seed, noise, image_size, out_dir = job
+    env = make_env(task, image_size=image_size)
+    s, seeds, states, actions = seed, [], [], []
+    for k in range(n):
+        path = os.path.join(out_dir, f"episode_{first_index + k:06d}.npz")
+        if os.path.exists(path):
+            ep = load_episode(path)
+            if str(ep["task"][0]) != task:
+                raise ValueError(f"{path} holds task {ep['task'][0]!r}, expected {task!r}: "
+                                 f"delete {out_dir} and collect again")
+            s = int(ep["seed"]) + 1
+        else:
+            while True:
+                ok, steps, fr = run_expert(env, s, noise=noise, record=True)
+                s += 1
+                if ok:
+                    break
+            T = len(fr["action"])
+            ep = {"observation.images.base": np.stack(fr["base"]),
+                  "observation.images.wrist": np.stack(fr["wrist"]),
+                  "observation.masks.base": np.stack(fr["mask.base"]),
+                  "observation.masks.wrist": np.stack(fr["mask.wrist"]),
+                  "observation.state": np.stack(fr["state"]).astype(np.float32),
+                  "action": np.stack(fr["action"]).astype(np.float32),
+                  "episode_index": np.full(T, first_index + k, np.int64),
+                  "frame_index": np.arange(T, dtype=np.int64),
+                  "timestamp": (np.arange(T) / CONTROL_HZ).astype(np.float32),
+                  "task": np.array([task] * T), "language_instruction": np.array([env.instruction] * T),
+                  "success": np.array(True), "seed": np.array(s - 1)}
+            _atomic_savez(path, **ep)
+        seeds.append(int(ep["seed"]))
+        states.append(ep["observation.state"])
+        actions.append(ep["action"])
+        if _progress is not None:
+            with _progress.get_lock():
+                _progress.value += 1
+    env.close()
+    return task, seeds, states, actions
+
+
+_progress = None  # episodes done, shared with collect_demos' progress bar
+
+
+def _init_worker(counter):
+    global _progress
+    _progress = counter
+
+
 def collect_demos(out_dir="data/robot", episodes_per_task=50, tasks=TASKS, seed=0, noise=0.1,
-                  image_size=IMAGE_SIZE, progress=True):
-    """Run the experts and keep successful episodes as demos. Resumes: episodes
-    already on disk are kept. Seeds start at `seed` (training seeds; evaluation
-    uses seeds from EVAL_SEED_OFFSET on, disjoint)."""
+                  image_size=IMAGE_SIZE, progress=True, workers=None):
+    """Run the experts and keep successful episodes as demos, one task per worker
+    process (the result does not depend on `workers`). Resumes: episodes already on
+    disk are kept. Seeds start at `seed` (training seeds; evaluation uses seeds from
+    EVAL_SEED_OFFSET on, disjoint)."""
+    import multiprocessing as mp
     from tqdm import tqdm
     os.makedirs(out_dir, exist_ok=True)
     meta_path = os.path.join(out_dir, "info.json")
-    total = episodes_per_task * len(tasks)
-    bar = tqdm(total=total, desc="collect demos", disable=not progress)
-    episode_index, stats_acc, kept_seeds = 0, {}, {}
-    attempts = 0
-    for task in tasks:
-        env = make_env(task, image_size=image_size)
-        s, kept = seed, 0
-        while kept < episodes_per_task:
-            path = os.path.join(out_dir, f"episode_{episode_index:06d}.npz")
-            if os.path.exists(path):
-                ep = load_episode(path)
-                if str(ep["task"][0]) != task:
-                    raise ValueError(f"{path} holds task {ep['task'][0]!r}, expected {task!r}: "
-                                     f"delete {out_dir} and collect again")
-                s = int(ep["seed"]) + 1
-            else:
-                attempts += 1
-                ok, steps, fr = run_expert(env, s, noise=noise, record=True)
-                s += 1
-                if not ok:
-                    continue
-                T = len(fr["action"])
-                ep = {"observation.images.base": np.stack(fr["base"]),
-                      "observation.images.wrist": np.stack(fr["wrist"]),
-                      "observation.masks.base": np.stack(fr["mask.base"]),
-                      "observation.masks.wrist": np.stack(fr["mask.wrist"]),
-                      "observation.state": np.stack(fr["state"]).astype(np.float32),
-                      "action": np.stack(fr["action"]).astype(np.float32),
-                      "episode_index": np.full(T, episode_index, np.int64),
-                      "frame_index": np.arange(T, dtype=np.int64),
-                      "timestamp": (np.arange(T) / CONTROL_HZ).astype(np.float32),
-                      "task": np.array([task] * T), "language_instruction": np.array([env.instruction] * T),
-                      "success": np.array(True), "seed": np.array(s - 1)}
-                _atomic_savez(path, **ep)
-            for k in ("observation.state", "action"):
-                stats_acc.setdefault(k, []).append(ep[k])
-            kept_seeds.setdefault(task, []).append(int(ep["seed"]))
-            kept += 1
-            episode_index += 1
-            bar.update(1)
-        env.close()
+    jobs = [(t, i * episodes_per_task, episodes_per_task, seed, noise, image_size, out_dir)
+            for i, t in enumerate(tasks)]
+    workers = max(1, min(len(jobs), workers or os.cpu_count() or 1))
+    ctx = mp.get_context("spawn")  # a fresh process per worker: no inherited GL context
+    counter = ctx.Value("i", 0)
+    bar = tqdm(total=len(jobs) * episodes_per_task, desc="collect demos", disable=not progress)
+    with ctx.Pool(workers, initializer=_init_worker, initargs=(counter,)) as pool:
+        # Longest tasks first, so that the workers finish together.
+        order = sorted(range(len(jobs)), key=lambda i: -MAX_STEPS[jobs[i][0]])
+        pending = {i: pool.apply_async(_collect_task, (jobs[i],)) for i in order}
+        while not all(r.ready() for r in pending.values()):
+            time.sleep(0.2)
+            bar.update(counter.value - bar.n)
+        results = [pending[i].get() for i in range(len(jobs))]  # re-raises a worker's error
+    bar.update(counter.value - bar.n)
     bar.close()
+    kept_seeds = {task: seeds for task, seeds, _, _ in results}
     stats = {}
-    for k, v in stats_acc.items():
-        x = np.concatenate(v)
+    for k, pos in (("observation.state", 2), ("action", 3)):
+        x = np.concatenate([a for r in results for a in r[pos]])
         stats[k] = {"mean": x.mean(0).tolist(), "std": (x.std(0) + 1e-6).tolist(),
                     "min": x.min(0).tolist(), "max": x.max(0).tolist()}
     stats["observation.images"] = {"min": 0, "max": 255}
+    n = len(jobs) * episodes_per_task
     _atomic_json(meta_path, {
-        "fps": CONTROL_HZ, "image_size": image_size, "episodes": episode_index, "tasks": list(tasks),
+        "fps": CONTROL_HZ, "image_size": image_size, "episodes": n, "tasks": list(tasks),
         "episodes_per_task": episodes_per_task, "seeds": kept_seeds, "action_noise": noise,
         "features": {"observation.images.base": "uint8 (T,H,W,3)", "observation.images.wrist": "uint8 (T,H,W,3)",
                      "observation.masks.base": "bool (T,H,W)", "observation.masks.wrist": "bool (T,H,W)",
                      "observation.state": "float32 (T,12): tcp xyz, yaw, gripper opening, joints 1-7",
                      "action": "float32 (T,5): dx, dy, dz, dyaw, gripper in [-1,1]"},
         "stats": stats})
-    return episode_index
+    return n
 
 
 def load_episode(path):
@@ -1046,20 +1076,31 @@ def generate_ego_video(seed, image_size=IMAGE_SIZE):
     return np.stack(frames), np.stack(masks), str(family)
 
 
-def collect_ego(out_dir="data/ego", episodes=120, seed=100000, image_size=IMAGE_SIZE, progress=True):
-    """Write action-free egocentric clips (frames, hand masks; no actions). Resumes."""
-    from tqdm import tqdm
-    os.makedirs(out_dir, exist_ok=True)
-    for i in tqdm(range(episodes), desc="ego videos", disable=not progress):
-        path = os.path.join(out_dir, f"episode_{i:06d}.npz")
-        if os.path.exists(path):
-            continue
+def _write_ego(job):
+    i, seed, image_size, out_dir = job
+    path = os.path.join(out_dir, f"episode_{i:06d}.npz")
+    if not os.path.exists(path):
         frames, masks, family = generate_ego_video(seed + i, image_size)
         T = len(frames)
         _atomic_savez(path, **{"observation.images.ego": frames, "observation.masks.ego": masks,
                                "episode_index": np.full(T, i, np.int64), "frame_index": np.arange(T),
                                "timestamp": (np.arange(T) / EGO_FPS).astype(np.float32),
                                "family": np.array(family)})
+
+
+def collect_ego(out_dir="data/ego", episodes=120, seed=100000, image_size=IMAGE_SIZE, progress=True,
+                workers=None):
+    """Write action-free egocentric clips (frames, hand masks; no actions), one clip
+    per job across worker processes. Resumes: clips already on disk are kept."""
+    import multiprocessing as mp
+    from tqdm import tqdm
+    os.makedirs(out_dir, exist_ok=True)
+    jobs = [(i, seed, image_size, out_dir) for i in range(episodes)]
+    workers = max(1, min(episodes, workers or os.cpu_count() or 1))
+    with mp.get_context("spawn").Pool(workers) as pool:
+        for _ in tqdm(pool.imap_unordered(_write_ego, jobs), total=episodes, desc="ego videos",
+                      disable=not progress):
+            pass
     _atomic_json(os.path.join(out_dir, "info.json"), {
         "fps": EGO_FPS, "episodes": episodes, "image_size": image_size, "actions": None,
         "features": {"observation.images.ego": "uint8 (T,H,W,3)", "observation.masks.ego": "bool (T,H,W) hand"}})

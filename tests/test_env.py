@@ -1,6 +1,7 @@
 """xarm_env: kinematics, gymnasium API, experts, determinism, masks, perturbations, data."""
 import json
 import math
+import os
 
 import mujoco
 import numpy as np
@@ -184,6 +185,27 @@ def test_demo_files_and_corruption(tiny_data, tmp_path):
     bad.write_bytes(open(tiny_data / "robot" / "episode_000000.npz", "rb").read()[:500])
     with pytest.raises(ValueError, match="episode_000000.npz"):
         xarm_env.load_dataset(str(tmp_path))
+
+
+def test_parallel_collection_equals_sequential_and_resumes(tiny_data, tmp_path):
+    """The tiny_data demos and ego clips came from two workers; one worker gives the
+    same files, and a deleted episode is collected again with the same seed."""
+    one = tmp_path / "one"
+    xarm_env.collect_demos(str(one), episodes_per_task=2, progress=False, workers=1)
+    ref = json.load(open(tiny_data / "robot" / "info.json"))
+    info = json.load(open(one / "info.json"))
+    assert info["seeds"] == ref["seeds"] and info["stats"] == ref["stats"]
+    a = xarm_env.load_episode(str(one / "episode_000003.npz"))
+    b = xarm_env.load_episode(str(tiny_data / "robot" / "episode_000003.npz"))
+    assert np.array_equal(a["action"], b["action"]) and np.array_equal(a["observation.images.base"],
+                                                                       b["observation.images.base"])
+    os.remove(one / "episode_000003.npz")
+    xarm_env.collect_demos(str(one), episodes_per_task=2, progress=False, workers=2)
+    assert json.load(open(one / "info.json"))["seeds"] == ref["seeds"]
+    xarm_env.collect_ego(str(tmp_path / "ego"), episodes=2, progress=False, workers=1)
+    for i in range(2):
+        a, b = (xarm_env.load_episode(str(d / f"episode_{i:06d}.npz")) for d in (tmp_path / "ego", tiny_data / "ego"))
+        assert np.array_equal(a["observation.images.ego"], b["observation.images.ego"])
 
 
 def test_ego_videos_have_hand_masks_and_no_actions(tiny_data):

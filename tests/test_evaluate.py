@@ -3,8 +3,12 @@ arithmetic; the latency harness."""
 import json
 import time
 
+import numpy as np
+import pytest
 
 import evaluate
+import wam
+import xarm_env
 from conftest import run_script
 
 
@@ -78,6 +82,36 @@ def test_imagine_and_tokenizer(tiny_runs, tiny_data, tmp_path):
     keys = {"l1_true", "l1_shuffled", "l1_copy", "mask_iou", "code_usage", "perplexity"}
     assert keys | {"sources"} == set(res) and all(keys == set(r) for r in res["sources"].values())
     assert set(res["sources"]) == {"robot", "ego"}
+
+
+def test_heading_agreement_measures_what_it_says(tiny_runs, tmp_path):
+    """A stand-in policy that replays the expert scores 1, its mirror image -1."""
+    class Replay:
+        cfg = wam.WAMConfig()
+
+        def __init__(self, sign):
+            self.sign = sign
+
+        def predict_action_chunk(self, obs, instruction, generator=None):
+            env = xarm_env.make_env(self.task)
+            env.reset(seed=self.seed)
+            expert, acts = xarm_env.Expert(env), []
+            for _ in range(self.cfg.horizon):
+                acts.append(expert.act())
+                env.step(acts[-1])
+            return self.sign * np.stack(acts)[None]
+
+    for sign in (1, -1):
+        pol = Replay(sign)
+        pol.task, pol.seed = "pick_place", 1000000
+        policy, blind = evaluate.heading_agreement(pol, "pick_place", [1000000])
+        assert policy == pytest.approx(sign, abs=1e-6)
+        assert blind == pytest.approx(1, abs=1e-6)  # one seed: the mean heading is the expert's own
+    p = run_script("evaluate.py", "--runs", str(tiny_runs), "--heading", "--episodes", "1", "--tasks", "drawer",
+                   "--json", "--out", str(tmp_path))
+    res = _last_json(p)
+    assert set(res) == {"fast", "joint", "lawa", "blind"} and set(res["lawa"]) == {"held_out", "training"}
+    assert -1 <= res["lawa"]["held_out"]["drawer"] <= 1
 
 
 def test_missing_and_corrupt_checkpoints(tmp_path):

@@ -84,10 +84,10 @@ def heading_agreement(model, task, seeds):
     """Where does the first chunk go? From the same reset: the cosine between the
     horizontal (xy) end-effector displacement of the policy's first chunk (the sum of
     its H actions) and that of the expert's first H actions. The vertical part is left
-    out: it is the same in every episode. Returns (policy, blind): `blind` scores the
-    expert's mean displacement over these seeds, what a policy that ignores its images
-    could at best reach. No rollouts, so it is a cheap test of whether the policy
-    localises its first target from pixels."""
+    out: it is the same in every episode. Returns (policy, blind). `blind` scores the
+    expert's mean displacement over these seeds: one heading for every scene, about
+    the best a policy that ignores its images can do. No rollouts, so it is a cheap
+    test of whether the policy localises its first target from pixels."""
     env = xarm_env.make_env(task)
     H, d_policy, d_expert = model.cfg.horizon, [], []
     for s in seeds:
@@ -434,10 +434,15 @@ def _pretraining_jobs(cells):
 
 
 def _flags(d):
+    """train.py flags for a dict of TrainConfig fields (a bool at its default gives no flag)."""
+    defaults = {f.name: f.default for f in dataclasses.fields(train.TrainConfig)}
     out = []
     for k, v in d.items():
         flag = "--" + k.replace("_", "-")
-        out += ([flag] if v is True else [f"--no-{flag[2:]}"] if v is False else [flag, str(v)])
+        if isinstance(v, bool):
+            out += [] if v == defaults[k] else [flag] if v else [f"--no-{flag[2:]}"]
+        else:
+            out += [flag, str(v)]
     return out
 
 

@@ -632,7 +632,11 @@ def parse_config(argv=None):
     for f in dataclasses.fields(TrainConfig):
         flag = "--" + f.name.replace("_", "-")
         if f.type in (bool, "bool"):
-            p.add_argument(flag, action=argparse.BooleanOptionalAction, default=f.default)
+            # Not BooleanOptionalAction: it reads any flag spelt --no-... as False,
+            # which would turn --no-ego into "use ego".
+            p.add_argument(flag, dest=f.name, action="store_true", default=f.default)
+            if f.default:
+                p.add_argument("--no-" + flag[2:], dest=f.name, action="store_false")
         else:
             typ = {"int": int, "float": float, "str": str}.get(f.type, f.type) if isinstance(f.type, str) else f.type
             p.add_argument(flag, type=typ, default=f.default)

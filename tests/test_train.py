@@ -113,6 +113,18 @@ def test_lawa_without_data_for_its_tokenizer_fails_with_one_line(tmp_path):
     assert p.returncode == 1 and p.stderr.strip().splitlines()[-1].startswith("error:")
 
 
+def test_boolean_flags_mean_what_they_say():
+    """--no-ego must mean no ego (argparse's BooleanOptionalAction reads any --no-... as False)."""
+    cfg = train.parse_config(["--no-ego", "--no-video-pretrain", "--no-resume"])
+    assert cfg.no_ego and cfg.no_video_pretrain and not cfg.resume
+    cfg = train.parse_config([])
+    assert not cfg.no_ego and not cfg.no_video_pretrain and cfg.resume
+    import evaluate
+    for cell in (dict(mode="fast", no_ego=True, data_fraction=0.1), dict(mode="lawa", no_ego=False, resume=False)):
+        cfg = train.parse_config(evaluate._flags(cell))
+        assert all(getattr(cfg, k) == v for k, v in cell.items())
+
+
 def test_equals_syntax_and_data_fraction():
     cfg = train.parse_config(["--mode=joint", "--data-fraction=0.1"])
     assert cfg.mode == "joint" and cfg.data_fraction == 0.1

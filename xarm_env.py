@@ -831,7 +831,7 @@ def _collect_task(job):
             s = int(ep["seed"]) + 1
         else:
             while True:
-                ok, steps, fr = run_expert(env, s, noise=noise, record=True)
+                ok, _, fr = run_expert(env, s, noise=noise, record=True)
                 s += 1
                 if ok:
                     break
@@ -874,6 +874,8 @@ def collect_demos(out_dir="data/robot", episodes_per_task=50, tasks=TASKS, seed=
     EVAL_SEED_OFFSET on, disjoint)."""
     import multiprocessing as mp
     from tqdm import tqdm
+    if episodes_per_task < 1:
+        raise ValueError(f"demos per task (--episodes-per-task) must be >= 1, got {episodes_per_task}")
     os.makedirs(out_dir, exist_ok=True)
     meta_path = os.path.join(out_dir, "info.json")
     jobs = [(t, i * episodes_per_task, episodes_per_task, seed, noise, image_size, out_dir)

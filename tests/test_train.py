@@ -110,7 +110,8 @@ def test_bad_options_fail_with_one_clear_line(args, message):
 def test_lawa_without_data_for_its_tokenizer_fails_with_one_line(tmp_path):
     p = run_script("train.py", "--mode", "lawa", "--preset", "tiny", "--data", str(tmp_path / "nothing"),
                    "--runs", str(tmp_path / "runs"), "--episodes-per-task", "0", "--no-ego", check=False)
-    assert p.returncode == 1 and p.stderr.strip().splitlines()[-1].startswith("error:")
+    last = p.stderr.strip().splitlines()[-1]
+    assert p.returncode == 1 and last.startswith("error:") and "--episodes-per-task" in last
 
 
 def test_boolean_flags_mean_what_they_say():

@@ -80,16 +80,18 @@ def rollout(model, task, seed, perturbation="none", severity=1.0, latent_hook=No
     return {"success": success, "steps": t + 1, "unstable": unstable, "frames": frames if record else None}
 
 
-def heading_agreement(model, task, seeds):
+def heading_agreement(models, task, seeds):
     """Where does the first chunk go? From the same reset: the cosine between the
-    horizontal (xy) end-effector displacement of the policy's first chunk (the sum of
+    horizontal (xy) end-effector displacement of a policy's first chunk (the sum of
     its H actions) and that of the expert's first H actions. The vertical part is left
-    out: it is the same in every episode. Returns (policy, blind). `blind` scores the
-    expert's mean displacement over these seeds: one heading for every scene, about
-    the best a policy that ignores its images can do. No rollouts, so it is a cheap
-    test of whether the policy localises its first target from pixels."""
+    out: it is the same in every episode. Returns ({mode: cosine}, blind). `blind`
+    scores the expert's mean displacement over these seeds: one heading for every
+    scene, about the best a policy that ignores its images can do. No rollouts, so it
+    is a cheap test of whether a policy localises its first target from pixels."""
     env = xarm_env.make_env(task)
-    H, d_policy, d_expert = model.cfg.horizon, [], []
+    H = next(iter(models.values())).cfg.horizon
+    cos = lambda u, v: float(u @ v / (np.linalg.norm(u) * np.linalg.norm(v) + 1e-9))
+    d_expert, scores = [], {m: [] for m in models}
     for s in seeds:
         env.reset(seed=s)
         expert, d = xarm_env.Expert(env), np.zeros(2)
@@ -99,13 +101,12 @@ def heading_agreement(model, task, seeds):
             env.step(a)
         d_expert.append(d)
         obs, _ = env.reset(seed=s)
-        chunk = model.predict_action_chunk(obs, obs["instruction"], generator=torch.Generator().manual_seed(s))[0]
-        d_policy.append(chunk[:, :2].sum(0))
+        for m, model in models.items():
+            chunk = model.predict_action_chunk(obs, obs["instruction"], generator=torch.Generator().manual_seed(s))[0]
+            scores[m].append(cos(chunk[:, :2].sum(0), d))
     env.close()
-    cos = lambda u, v: float(u @ v / (np.linalg.norm(u) * np.linalg.norm(v) + 1e-9))
     mean = np.mean(d_expert, 0)
-    return (float(np.mean([cos(p, e) for p, e in zip(d_policy, d_expert)])),
-            float(np.mean([cos(mean, e) for e in d_expert])))
+    return {m: float(np.mean(v)) for m, v in scores.items()}, float(np.mean([cos(mean, e) for e in d_expert]))
 
 
 def write_video(path, frames, fps=10, scale=4):
@@ -740,14 +741,14 @@ def run(a, modes, tasks, perturbs, out):
         return 0
     models = find_policies(a.runs, modes)
     if a.heading:
-        res, blind = {}, {}
-        for m, model in models.items():
-            for split, s0 in (("held_out", a.seed), ("training", 0)):
-                for t in tasks:
-                    pol, bl = heading_agreement(model, t, range(s0, s0 + a.episodes))
-                    res.setdefault(m, {}).setdefault(split, {})[t] = pol
-                    blind.setdefault(split, {})[t] = bl  # the same for every mode
-        res["blind"] = blind
+        res = {m: {} for m in list(models) + ["blind"]}
+        for split, s0 in (("held_out", a.seed), ("training", 0)):
+            for m in res:
+                res[m][split] = {}
+            for t in tasks:
+                pol, blind = heading_agreement(models, t, range(s0, s0 + a.episodes))
+                for m, v in {**pol, "blind": blind}.items():
+                    res[m][split][t] = v
         print("| policy | seeds | " + " | ".join(tasks) + " |\n|---|---|" + "---|" * len(tasks))
         for m, r in res.items():
             for split, per in r.items():

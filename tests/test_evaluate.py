@@ -99,13 +99,14 @@ def test_heading_agreement_measures_what_it_says(tiny_runs, tmp_path):
             for _ in range(self.cfg.horizon):
                 acts.append(expert.act())
                 env.step(acts[-1])
+            env.close()  # an EGL context left to the garbage collector breaks the caller's env
             return self.sign * np.stack(acts)[None]
 
     for sign in (1, -1):
         pol = Replay(sign)
         pol.task, pol.seed = "pick_place", 1000000
-        policy, blind = evaluate.heading_agreement(pol, "pick_place", [1000000])
-        assert policy == pytest.approx(sign, abs=1e-6)
+        policy, blind = evaluate.heading_agreement({"replay": pol}, "pick_place", [1000000])
+        assert policy["replay"] == pytest.approx(sign, abs=1e-6)
         assert blind == pytest.approx(1, abs=1e-6)  # one seed: the mean heading is the expert's own
     p = run_script("evaluate.py", "--runs", str(tiny_runs), "--heading", "--episodes", "1", "--tasks", "drawer",
                    "--json", "--out", str(tmp_path))

@@ -459,7 +459,7 @@ def study(out, budget_name="default", data="data"):
     jobs = []
     for name, j in _pretraining_jobs(cells).items():
         steps = b[j["stage"] + "_steps"]
-        jobs.append((f"pretrain {name}", steps / 4.4 if j["stage"] == "tokenizer" else steps / 7.5,
+        jobs.append((f"pretrain {name}", steps / 3.3 if j["stage"] == "tokenizer" else steps / 7.5,
                      lambda name=name, j=j, steps=steps: _pretrain(name, {**common, **j, "steps": steps})))
     for name, c in cells.items():
         # measured: policy steps/s per mode, about 2 s per evaluated episode

@@ -266,7 +266,10 @@ class TwoWayBlock(nn.Module):
 class MaskDecoder(nn.Module):
     """SAM-style decoder. Image tokens: the detached reconstruction tokens;
     prompt: the projected latent action. Outputs per-pixel logits (1 channel for
-    the mask, 2 for optical flow) and, for masks, a predicted IoU."""
+    the mask, 2 for optical flow) and, for masks, a predicted IoU. As in SAM 2,
+    the upsampled image embedding gets a full-resolution skip: here a small conv
+    over the (detached) reconstruction of o_k, since one 8x8 patch token is too
+    coarse for a hand a few pixels wide."""
 
     def __init__(self, cfg, out_channels=1):
         super().__init__()
@@ -278,11 +281,12 @@ class MaskDecoder(nn.Module):
         self.blocks = nn.ModuleList(TwoWayBlock(m, cfg.heads) for _ in range(2))
         self.final = Attention(m, cfg.heads)
         self.upscale = nn.Linear(m, cfg.patch * cfg.patch * 16)       # per patch: 16 features per pixel
+        self.skip = nn.Sequential(nn.Conv2d(3, 16, 3, padding=1), nn.GELU(), nn.Conv2d(16, 16, 3, padding=1))
         self.hyper = nn.Sequential(nn.Linear(m, m), nn.GELU(), nn.Linear(m, 16))
         self.iou_head = nn.Sequential(nn.Linear(m, m), nn.GELU(), nn.Linear(m, 1))
 
-    def forward(self, recon_tokens, latent):
-        # recon_tokens (B, N, D) detached by the caller, latent (B, L, d_q)
+    def forward(self, recon_tokens, latent, recon_frame):
+        # recon_tokens (B, N, D) and recon_frame (B, 3, H, W), detached by the caller; latent (B, L, d_q)
         B = latent.shape[0]
         image = self.image_in(recon_tokens) + self.image_pos
         tokens = torch.cat([self.output_tokens.expand(B, -1, -1), self.prompt_in(latent)], 1)
@@ -290,6 +294,7 @@ class MaskDecoder(nn.Module):
             tokens, image = blk(tokens, image)
         tokens = tokens + self.final(tokens, image)
         pixels = unpatchify(self.upscale(image), self.cfg.patch, 16)                   # (B, 16, H, W)
+        pixels = pixels + self.skip(recon_frame * 2 - 1)                               # full-resolution skip
         weights = self.hyper(tokens[:, 1:1 + self.out_channels])                      # (B, C, 16)
         logits = torch.einsum("bcf,bfhw->bchw", weights, pixels)
         iou = torch.sigmoid(self.iou_head(tokens[:, 0])).squeeze(-1)
@@ -437,7 +442,7 @@ class LatentActionTokenizer(nn.Module):
         pred, tokens = self.decoder(prev_frame, self.encoder(prev_frame), latent)
         mask = None
         if isinstance(self.aux, MaskDecoder) and self.aux.out_channels == 1:
-            mask = torch.sigmoid(self.aux(tokens, latent)[0][:, 0])
+            mask = torch.sigmoid(self.aux(tokens, latent, pred)[0][:, 0])
         return pred, mask
 
     def forward(self, frames, masks=None, valid=None):
@@ -462,10 +467,10 @@ class LatentActionTokenizer(nn.Module):
         prompt = latent.flatten(0, 1)
         prompt = prompt.detach() + cfg.aux_grad * (prompt - prompt.detach())
         if self.aux is not None and self.aux.out_channels == 1 and masks is not None:
-            logits, iou = self.aux(tokens.detach(), prompt)
+            logits, iou = self.aux(tokens.detach(), prompt, pred.detach())
             aux = mask_loss(logits[:, 0], iou, masks[:, 1:].flatten(0, 1).float())
         elif self.aux is not None and self.aux.out_channels == 2:
-            logits, _ = self.aux(tokens.detach(), prompt)
+            logits, _ = self.aux(tokens.detach(), prompt, pred.detach())
             aux = (logits - farneback_flow(prev, target)).abs().mean((1, 2, 3))
         per = l1 + cfg.lambda_mse * mse + cfg.lambda_perc * perc + cfg.lambda_mask * aux  # Eq. (2), per transition
         denom = v.sum().clamp(min=1)
@@ -617,10 +622,11 @@ def load_sources(robot_dir="data/robot", ego_dir="data/ego", video_dirs=(), spli
 @torch.no_grad()
 def evaluate_tokenizer(model, sampler, batches=8, batch_size=32):
     """Next-frame L1 with the true latent, with latents shuffled across the batch,
-    and copying the previous frame; mask IoU; code usage and perplexity."""
+    and copying the previous frame; mask IoU, and that of copying the previous
+    frame's true mask; code usage and perplexity."""
     model.eval()
-    sums = {"l1_true": 0.0, "l1_shuffled": 0.0, "l1_copy": 0.0, "mask_iou": 0.0}
-    n, n_mask, all_idx = 0, 0, []
+    sums = {"l1_true": 0.0, "l1_shuffled": 0.0, "l1_copy": 0.0, "mask_iou": 0.0, "mask_iou_copy": 0.0}
+    n, n_mask, all_idx = 0, {"mask_iou": 0, "mask_iou_copy": 0}, []
     for _ in range(batches):
         b = sampler.sample(batch_size)
         frames, masks, valid = b["frames"], b["masks"], b["valid"].flatten()
@@ -637,16 +643,18 @@ def evaluate_tokenizer(model, sampler, batches=8, batch_size=32):
         sums["l1_copy"] += float((prev - target).abs().mean((1, 2, 3)).sum())
         n += len(lat)
         if isinstance(model.aux, MaskDecoder) and model.aux.out_channels == 1:
-            logits, _ = model.aux(rtok, lat)
-            hard, t = logits[:, 0] > 0, masks[:, 1:].flatten(0, 1)[valid]
-            u = (hard | t).sum((1, 2))
-            keep = u > 0
-            sums["mask_iou"] += float(((hard & t).sum((1, 2))[keep] / u[keep]).sum())
-            n_mask += int(keep.sum())
+            logits, _ = model.aux(rtok, lat, pred)
+            t = masks[:, 1:].flatten(0, 1)[valid]
+            for key, hard in (("mask_iou", logits[:, 0] > 0), ("mask_iou_copy", masks[:, :-1].flatten(0, 1)[valid])):
+                u = (hard | t).sum((1, 2))
+                keep = u > 0  # both empty: nothing to score
+                sums[key] += float(((hard & t).sum((1, 2))[keep] / u[keep]).sum())
+                n_mask[key] += int(keep.sum())
     idx = torch.cat([i.flatten() for i in all_idx])
     K = model.cfg.codebook_size
-    out = {k: v / max(n, 1) for k, v in sums.items() if k != "mask_iou"}
-    out["mask_iou"] = sums["mask_iou"] / n_mask if n_mask else float("nan")
+    out = {k: v / max(n, 1) for k, v in sums.items() if not k.startswith("mask_iou")}
+    for k in ("mask_iou", "mask_iou_copy"):
+        out[k] = sums[k] / n_mask[k] if n_mask[k] else float("nan")
     out["code_usage"] = float((torch.bincount(idx, minlength=K) > 0).float().mean())
     out["perplexity"] = perplexity(idx, K)
     return out

@@ -64,7 +64,7 @@ class TrainConfig:
     stop_after: int = 0             # stop (checkpointed, resumable) once this step is reached; 0 = never
 
 
-DEFAULT_STEPS = {"default": {"tokenizer": 1200, "video": 500, "policy": 4000},
+DEFAULT_STEPS = {"default": {"tokenizer": 1800, "video": 500, "policy": 4000},
                  "tiny": {"tokenizer": 6, "video": 4, "policy": 6}}
 
 

@@ -79,7 +79,7 @@ def test_imagine_and_tokenizer(tiny_runs, tiny_data, tmp_path):
     p = run_script("evaluate.py", "--runs", str(tiny_runs), "--tokenizer", "--data", str(tiny_data), "--json",
                    "--out", str(tmp_path))
     res = _last_json(p)
-    keys = {"l1_true", "l1_shuffled", "l1_copy", "mask_iou", "code_usage", "perplexity"}
+    keys = {"l1_true", "l1_shuffled", "l1_copy", "mask_iou", "mask_iou_copy", "code_usage", "perplexity"}
     assert keys | {"sources"} == set(res) and all(keys == set(r) for r in res["sources"].values())
     assert set(res["sources"]) == {"robot", "ego"}
 

@@ -176,3 +176,30 @@ def test_aux_gradient_reaches_the_latent_only_when_asked(aux):
         grads[g] = m.compress[0].weight.grad
     assert grads[0.0] is None or grads[0.0].abs().max() == 0
     assert grads[1.0] is not None and grads[1.0].abs().max() > 0
+
+
+def test_mask_copy_baseline_scores_what_it_says():
+    """mask_iou_copy is the IoU of the previous frame's true mask with the current one:
+    1 for a still manipulator, 0 for one that jumps to disjoint pixels, 0.5 for one that
+    grows to twice its area. Padded transitions are not scored."""
+    class Clips:
+        def __init__(self, masks, valid):
+            self.masks, self.valid = masks, valid
+
+        def sample(self, batch):
+            return {"frames": torch.rand(len(self.masks), 3, 3, 64, 64), "masks": self.masks,
+                    "valid": self.valid}
+
+    still = torch.zeros(2, 3, 64, 64, dtype=torch.bool)
+    still[:, :, 10:20, 10:20] = True
+    jump = torch.zeros_like(still)
+    jump[:, 0, :8, :8], jump[:, 1, -8:, -8:], jump[:, 2, :8, :8] = True, True, True
+    grow = torch.zeros_like(still)
+    grow[:, 0, :8, :8], grow[:, 1, :8, :16], grow[:, 2, :8, :16] = True, True, True
+    model = tok.LatentActionTokenizer(tiny_cfg(clip_frames=3))
+    every = torch.ones(2, 2, dtype=torch.bool)
+    for masks, valid, expected in ((still, every, 1.0), (jump, every, 0.0),
+                                   (grow, torch.tensor([[True, False]] * 2), 0.5)):
+        res = tok.evaluate_tokenizer(model, Clips(masks, valid), batches=1)
+        assert res["mask_iou_copy"] == pytest.approx(expected), expected
+        assert 0 <= res["mask_iou"] <= 1

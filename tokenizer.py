@@ -268,8 +268,8 @@ class MaskDecoder(nn.Module):
     prompt: the projected latent action. Outputs per-pixel logits (1 channel for
     the mask, 2 for optical flow) and, for masks, a predicted IoU. As in SAM 2,
     the upsampled image embedding gets a full-resolution skip: here a small conv
-    over the (detached) reconstruction of o_k, since one 8x8 patch token is too
-    coarse for a hand a few pixels wide."""
+    over the (detached) reconstruction of o_k, since one 8x8 patch token is about
+    as large as a whole egocentric hand."""
 
     def __init__(self, cfg, out_channels=1):
         super().__init__()

@@ -458,6 +458,7 @@ def study(out, budget_name="default", data="data"):
     # (name, estimated seconds, function) for every job; estimates only drive the ETA.
     jobs = []
     for name, j in _pretraining_jobs(cells).items():
+        # measured steps/s: tokenizer 3.3 (with the mask head's full-resolution skip), video 7.5
         steps = b[j["stage"] + "_steps"]
         jobs.append((f"pretrain {name}", steps / 3.3 if j["stage"] == "tokenizer" else steps / 7.5,
                      lambda name=name, j=j, steps=steps: _pretrain(name, {**common, **j, "steps": steps})))

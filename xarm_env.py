@@ -814,13 +814,22 @@ def _atomic_json(path, obj):
     os.replace(tmp, path)
 
 
+_progress = None  # episodes done, shared with collect_demos' progress bar
+
+
+def _init_worker(counter):
+    global _progress
+    _progress = counter
+
+
 def _collect_task(job):
     """One task's demos, episode files first_index, first_index + 1, ...: the expert
     runs from `seed` on and its successful episodes are kept. Files already on disk
-    are kept (resume). Returns (task, kept seeds, states, actions)."""
+    are kept (resume). Returns the task, its kept seeds, and its episodes' states and
+    actions (for the data set's statistics)."""
     task, first_index, n, seed, noise, image_size, out_dir = job
     env = make_env(task, image_size=image_size)
-    s, seeds, states, actions = seed, [], [], []
+    s, out = seed, {"task": task, "seeds": [], "observation.state": [], "action": []}
     for k in range(n):
         path = os.path.join(out_dir, f"episode_{first_index + k:06d}.npz")
         if os.path.exists(path):
@@ -848,22 +857,14 @@ def _collect_task(job):
                   "task": np.array([task] * T), "language_instruction": np.array([env.instruction] * T),
                   "success": np.array(True), "seed": np.array(s - 1)}
             _atomic_savez(path, **ep)
-        seeds.append(int(ep["seed"]))
-        states.append(ep["observation.state"])
-        actions.append(ep["action"])
+        out["seeds"].append(int(ep["seed"]))
+        for key in ("observation.state", "action"):
+            out[key].append(ep[key])
         if _progress is not None:
             with _progress.get_lock():
                 _progress.value += 1
     env.close()
-    return task, seeds, states, actions
-
-
-_progress = None  # episodes done, shared with collect_demos' progress bar
-
-
-def _init_worker(counter):
-    global _progress
-    _progress = counter
+    return out
 
 
 def collect_demos(out_dir="data/robot", episodes_per_task=50, tasks=TASKS, seed=0, noise=0.1,
@@ -894,10 +895,10 @@ def collect_demos(out_dir="data/robot", episodes_per_task=50, tasks=TASKS, seed=
         results = [pending[i].get() for i in range(len(jobs))]  # re-raises a worker's error
     bar.update(counter.value - bar.n)
     bar.close()
-    kept_seeds = {task: seeds for task, seeds, _, _ in results}
+    kept_seeds = {r["task"]: r["seeds"] for r in results}
     stats = {}
-    for k, pos in (("observation.state", 2), ("action", 3)):
-        x = np.concatenate([a for r in results for a in r[pos]])
+    for k in ("observation.state", "action"):
+        x = np.concatenate([a for r in results for a in r[k]])
         stats[k] = {"mean": x.mean(0).tolist(), "std": (x.std(0) + 1e-6).tolist(),
                     "min": x.min(0).tolist(), "max": x.max(0).tolist()}
     stats["observation.images"] = {"min": 0, "max": 255}

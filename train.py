@@ -423,8 +423,13 @@ def load_tokenizer(path):
     if not state.get("done", False):
         raise ValueError(f"tokenizer checkpoint {path} is from an unfinished run; finish it with "
                          f"python train.py --stage tokenizer")
-    model = tok.LatentActionTokenizer(tok.TokenizerConfig(**state["config"]))
-    model.load_state_dict(state["model"])
+    try:
+        model = tok.LatentActionTokenizer(tok.TokenizerConfig(**state["config"]))
+        model.load_state_dict(state["model"])
+    except (KeyError, TypeError, RuntimeError) as e:  # e.g. made before the mask head's skip
+        reason = " ".join(str(e).split())
+        raise ValueError(f"tokenizer checkpoint {path} does not match this code's tokenizer ({reason[:200]}); "
+                         f"train it again with python train.py --stage tokenizer") from None
     return model.eval()
 
 

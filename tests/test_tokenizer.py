@@ -203,3 +203,18 @@ def test_mask_copy_baseline_scores_what_it_says():
         res = tok.evaluate_tokenizer(model, Clips(masks, valid), batches=1)
         assert res["mask_iou_copy"] == pytest.approx(expected), expected
         assert 0 <= res["mask_iou"] <= 1
+
+
+def test_a_checkpoint_from_another_tokenizer_fails_with_one_line(tmp_path):
+    """A checkpoint that lacks some of this code's weights (e.g. one made before the mask
+    head's full-resolution skip) names itself and what to do, in one line."""
+    import dataclasses
+    import train
+    cfg = tiny_cfg()
+    state = tok.LatentActionTokenizer(cfg).state_dict()
+    state = {k: v for k, v in state.items() if not k.startswith("aux.skip.")}
+    path = str(tmp_path / "ckpt.pt")
+    train.save_atomic({"model": state, "config": dataclasses.asdict(cfg), "done": True}, path)
+    with pytest.raises(ValueError, match="does not match this code's tokenizer") as e:
+        train.load_tokenizer(path)
+    assert "\n" not in str(e.value) and path in str(e.value)

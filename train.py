@@ -37,7 +37,7 @@ class TrainConfig:
     preset: str = "default"         # default (CPU budget of the README) | tiny (tests)
     steps: int = 0                  # training steps; 0 = the stage's default for the preset
     batch_size: int = 32            # clips (tokenizer/video) or samples (policy) per step
-    lr: float = 1e-3                # AdamW peak learning rate (cosine decay, warm-up)
+    lr: float = 0.0                 # AdamW peak learning rate (cosine decay, warm-up); 0 = the stage's DEFAULT_LR
     seed: int = 0                   # seeds weights, sampling and noise
     device: str = "cpu"             # cpu | cuda
     data_fraction: float = 1.0      # fraction of demos per task for the policy (few-shot: 0.1)
@@ -57,6 +57,7 @@ class TrainConfig:
     dinov2_dir: str = ""            # local torch.hub directory holding DINOv2 (no download)
     perceptual: str = "ssim"        # tokenizer perceptual loss: ssim | lpips (needs the lpips package)
     no_video_pretrain: bool = False  # start the policy's video expert from scratch
+    tau_shift: float = 10.0         # flow-time shift of the latent and action branches (1 = uniform tau)
     log_every: int = 25             # steps between metrics.jsonl rows
     ckpt_every: int = 200           # steps between checkpoints
     ema: float = 0.995              # EMA decay of the policy weights used for evaluation
@@ -66,13 +67,16 @@ class TrainConfig:
 
 DEFAULT_STEPS = {"default": {"tokenizer": 1800, "video": 500, "policy": 4000},
                  "tiny": {"tokenizer": 6, "video": 4, "policy": 6}}
+# The policy's joint attention learns to read the images only at the lower rate
+# (README, "Why the policies were blind").
+DEFAULT_LR = {"tokenizer": 1e-3, "video": 1e-3, "policy": 3e-4}
 
 
 def model_configs(cfg, vocab):
     """Tokenizer and WAM configs for the preset."""
     t = tok.TokenizerConfig(aux=cfg.aux, aux_grad=cfg.aux_grad, encoder=cfg.encoder, dinov2_dir=cfg.dinov2_dir,
                             perceptual=cfg.perceptual)
-    w = wam.WAMConfig(mode=cfg.mode, vocab=vocab)
+    w = wam.WAMConfig(mode=cfg.mode, vocab=vocab, tau_shift_latent=cfg.tau_shift, tau_shift_action=cfg.tau_shift)
     if cfg.preset == "tiny":
         t = dataclasses.replace(t, dim=32, heads=2, decoder_layers=1, mask_dim=32)
         w = dataclasses.replace(w, dim=32, heads=2, layers=1, denoise_steps=2)
@@ -205,7 +209,8 @@ class Trainer:
         # pre-training), hence find_unused_parameters.
         self.ddp = (torch.nn.parallel.DistributedDataParallel(model, find_unused_parameters=True)
                     if self.world > 1 else model)
-        self.opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=cfg.lr,
+        self.lr = cfg.lr or DEFAULT_LR[cfg.stage]
+        self.opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=self.lr,
                                      weight_decay=0.01)
         self.ema = ema
         self.step = 0
@@ -259,7 +264,7 @@ class Trainer:
                 rng = np.random.default_rng([cfg.seed, self.rank, self.step])
                 torch.manual_seed(cfg.seed * 1_000_003 + self.rank * 7919 + self.step)
                 for g in self.opt.param_groups:
-                    g["lr"] = lr_at(self.step, total, cfg.lr)
+                    g["lr"] = lr_at(self.step, total, self.lr)
                 self.model.train()
                 loss, logs = batch_fn(self.step, rng)
                 if not torch.isfinite(loss):
@@ -281,7 +286,7 @@ class Trainer:
                 bar.update(1)
                 if self.rank == 0 and (self.step % cfg.log_every == 0 or self.step == total):
                     with open(self.metrics, "a") as f:
-                        f.write(json.dumps({"step": self.step, "loss": loss.item(), "lr": lr_at(self.step - 1, total, cfg.lr),
+                        f.write(json.dumps({"step": self.step, "loss": loss.item(), "lr": lr_at(self.step - 1, total, self.lr),
                                             "steps_per_s": sps, **logs}) + "\n")
                 if self.step % cfg.ckpt_every == 0:
                     self.save()
@@ -573,14 +578,14 @@ def train_policy(cfg):
         tpath = os.path.join(cfg.runs, tokenizer_name(cfg), "ckpt.pt")
         if not (os.path.exists(tpath) and load_checkpoint(tpath).get("done")):
             print(f"no finished tokenizer at {tpath}: training it first", file=sys.stderr)
-            train_tokenizer(dataclasses.replace(cfg, stage="tokenizer", out="", steps=0, resume=True))
+            train_tokenizer(dataclasses.replace(cfg, stage="tokenizer", out="", steps=0, lr=0.0, resume=True))
         tokenizer = load_tokenizer(tpath)
         latents = latent_targets(tokenizer, episodes, wcfg)
         extra["tokenizer"] = tpath
     vpath = os.path.join(cfg.runs, video_name(cfg), "ckpt.pt")
     if not cfg.no_video_pretrain and not (os.path.exists(vpath) and load_checkpoint(vpath).get("done")):
         print(f"no finished video pre-training at {vpath}: running it first", file=sys.stderr)
-        train_video(dataclasses.replace(cfg, stage="video", out="", steps=0, resume=True))
+        train_video(dataclasses.replace(cfg, stage="video", out="", steps=0, lr=0.0, resume=True))
     torch.manual_seed(cfg.seed)
     model = wam.WorldActionModel(wcfg).to(cfg.device)
     if not cfg.no_video_pretrain:
@@ -657,6 +662,8 @@ def parse_config(argv=None):
               (cfg.perceptual in ("ssim", "lpips"), f"unknown --perceptual {cfg.perceptual!r}; choose ssim or lpips"),
               (cfg.preset in DEFAULT_STEPS, f"unknown --preset {cfg.preset!r}; choose default or tiny"),
               (cfg.steps >= 0, f"--steps must be >= 0, got {cfg.steps}"),
+              (cfg.lr >= 0, f"--lr must be >= 0 (0 = the stage's default), got {cfg.lr}"),
+              (cfg.tau_shift > 0, f"--tau-shift must be > 0, got {cfg.tau_shift}"),
               (cfg.device == "cpu" or torch.cuda.is_available(), f"--device {cfg.device} asked for, but CUDA is not available")]
     for ok, msg in checks:
         if not ok:

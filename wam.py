@@ -67,8 +67,8 @@ class WAMConfig:
     state_dim: int = 12             # proprioception
     action_dim: int = 5             # dx, dy, dz, dyaw, gripper
     tau_shift_video: float = 5.0    # flow-time shift s for the video branch (Fast-WAM uses 5)
-    tau_shift_latent: float = 1.0   # ... latent branch
-    tau_shift_action: float = 1.0   # ... action branch
+    tau_shift_latent: float = 10.0  # ... latent branch: mostly near noise, where o_t must be read (README)
+    tau_shift_action: float = 10.0  # ... action branch: likewise
     lambda_video: float = 1.0       # Eq. (4) weights
     lambda_latent: float = 1.0
     lambda_action: float = 1.0

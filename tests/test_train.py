@@ -25,6 +25,9 @@ def test_tiny_end_to_end_per_mode(tiny_runs):
         assert cfg["train"]["mode"] == mode and cfg["wam"]["mode"] == mode
         rows = [json.loads(l) for l in open(d / "metrics.jsonl")]
         assert rows and all(np.isfinite(r["loss"]) for r in rows)
+        # The policy stage runs at its own default rate (DEFAULT_LR), not the tokenizer's.
+        steps = train.DEFAULT_STEPS["tiny"]["policy"]
+        assert rows[-1]["lr"] == pytest.approx(train.lr_at(steps - 1, steps, train.DEFAULT_LR["policy"]))
         if mode == "lawa":
             assert "loss_latent" in rows[-1]
         else:
@@ -32,6 +35,9 @@ def test_tiny_end_to_end_per_mode(tiny_runs):
     for d in ("tokenizer", "video"):
         assert (tiny_runs / d / "ckpt.pt").exists()
     assert (tiny_runs / "tokenizer" / "preview.png").exists()
+    tok_rows = [json.loads(l) for l in open(tiny_runs / "tokenizer" / "metrics.jsonl")]
+    steps = train.DEFAULT_STEPS["tiny"]["tokenizer"]
+    assert tok_rows[-1]["lr"] == pytest.approx(train.lr_at(steps - 1, steps, train.DEFAULT_LR["tokenizer"]))
     assert "stride" in json.load(open(tiny_runs / "tokenizer" / "config.json"))["sources"]["ego"]
 
 
@@ -101,6 +107,8 @@ def test_torchrun_two_cpu_processes(tiny_data, tiny_runs, tmp_path):
     (["--data-fraction", "0"], "--data-fraction must be in (0, 1]"),
     (["--data-fraction=1.5"], "--data-fraction must be in (0, 1]"),
     (["--stage", "everything"], "unknown --stage"),
+    (["--lr=-1"], "--lr must be >= 0"),
+    (["--tau-shift", "0"], "--tau-shift must be > 0"),
 ])
 def test_bad_options_fail_with_one_clear_line(args, message):
     p = run_script("train.py", *args, check=False)

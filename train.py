@@ -57,7 +57,7 @@ class TrainConfig:
     dinov2_dir: str = ""            # local torch.hub directory holding DINOv2 (no download)
     perceptual: str = "ssim"        # tokenizer perceptual loss: ssim | lpips (needs the lpips package)
     no_video_pretrain: bool = False  # start the policy's video expert from scratch
-    tau_shift: float = 10.0         # flow-time shift of the latent and action branches (1 = uniform tau)
+    tau_shift: float = wam.WAMConfig.tau_shift_action  # flow-time shift of the latent and action branches (1 = uniform tau)
     log_every: int = 25             # steps between metrics.jsonl rows
     ckpt_every: int = 200           # steps between checkpoints
     ema: float = 0.995              # EMA decay of the policy weights used for evaluation

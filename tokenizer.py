@@ -547,10 +547,11 @@ def align_and_weight(sources, robot_stride=2, robot_share=0.2):
 
 class ClipSampler:
     """Samples clips of `clip_frames` frames at each source's stride; clips past an
-    episode's end are padded with its last frame and their transitions marked invalid."""
+    episode's end are padded with its last frame and their transitions marked invalid.
+    With `flip`, half the clips are mirrored left-right, frames and masks together."""
 
-    def __init__(self, sources, clip_frames, seed=0):
-        self.sources, self.T = sources, clip_frames
+    def __init__(self, sources, clip_frames, seed=0, flip=False):
+        self.sources, self.T, self.flip = sources, clip_frames, flip
         self.rng = np.random.default_rng(seed)
         w = np.array([s.weight for s in sources], dtype=np.float64)
         if w.sum() <= 0:
@@ -562,6 +563,8 @@ class ClipSampler:
         for _ in range(batch):
             si = int(self.rng.choice(len(self.sources), p=self.p))
             f, m, v = self.clip(si, *self._random_start(si))
+            if self.flip and self.rng.random() < 0.5:  # a mirrored clip is as plausible a clip
+                f, m = f[:, :, ::-1], m[:, :, ::-1]
             frames.append(f), masks.append(m), valid.append(v), src.append(si)
         return self._to_torch(frames, masks, valid, src)
 

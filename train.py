@@ -65,7 +65,7 @@ class TrainConfig:
     stop_after: int = 0             # stop (checkpointed, resumable) once this step is reached; 0 = never
 
 
-DEFAULT_STEPS = {"default": {"tokenizer": 1800, "video": 500, "policy": 4000},
+DEFAULT_STEPS = {"default": {"tokenizer": 1200, "video": 500, "policy": 4000},
                  "tiny": {"tokenizer": 6, "video": 4, "policy": 6}}
 # The policy's joint attention learns to read the images only at the lower rate
 # (README, "Why the policies were blind").
@@ -361,7 +361,7 @@ def train_tokenizer(cfg):
     os.makedirs(out, exist_ok=True)
     write_json(os.path.join(out, "config.json"), {"train": asdict(cfg), "tokenizer": asdict(tcfg),
                                                   "sources": alignment})
-    sampler = tok.ClipSampler(sources, tcfg.clip_frames)
+    sampler = tok.ClipSampler(sources, tcfg.clip_frames, flip=True)  # mirrored clips: held-out masks (README)
     trainer = Trainer(cfg, model, out, extra_state={"config": asdict(tcfg), "sources": json.dumps(alignment)})
     bs = min(cfg.batch_size, 16) if cfg.preset == "default" else 4
 

@@ -116,6 +116,25 @@ def test_speed_alignment_and_rebalancing():
     assert abs((src == 0).mean() - 0.2) < 0.03  # robot ~20% of samples, not its 6/36 share of the data
 
 
+def test_flipped_clips_mirror_frames_and_masks_together():
+    eps, masks = _moving_square(0, n=1)  # a still square at x = 4..19
+    s = tok.Source("robot", eps, masks, stride=1, weight=1.0, is_robot=True)
+    frame = torch.from_numpy(eps[0][0]).permute(2, 0, 1).float() / 255.0   # (3, H, W)
+    mask = torch.from_numpy(masks[0][0])
+    b = tok.ClipSampler([s], 5, seed=0, flip=True).sample(64)
+    mirrored = []
+    for f, m in zip(b["frames"], b["masks"]):
+        if torch.equal(f[0], frame):
+            assert torch.equal(m[0], mask)
+            mirrored.append(False)
+        else:  # otherwise it must be the mirror image, and its mask the mirrored mask
+            assert torch.equal(f[0], frame.flip(-1)) and torch.equal(m[0], mask.flip(-1))
+            mirrored.append(True)
+    assert 0.3 < np.mean(mirrored) < 0.7  # about half the clips
+    b = tok.ClipSampler([s], 5, seed=0).sample(16)  # no flip: never mirrored
+    assert all(torch.equal(f[0], frame) for f in b["frames"])
+
+
 def test_short_clips_are_padded_and_masked():
     s = tok.Source("robot", [np.zeros((3, 64, 64, 3), np.uint8)], [np.zeros((3, 64, 64), bool)], stride=2,
                    weight=1.0, is_robot=True)

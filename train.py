@@ -361,7 +361,7 @@ def train_tokenizer(cfg):
     os.makedirs(out, exist_ok=True)
     write_json(os.path.join(out, "config.json"), {"train": asdict(cfg), "tokenizer": asdict(tcfg),
                                                   "sources": alignment})
-    sampler = tok.ClipSampler(sources, tcfg.clip_frames, flip=True)  # mirrored clips: held-out masks (README)
+    sampler = tok.ClipSampler(sources, tcfg.clip_frames, flip=True)  # half mirrored: the mask head overfits less (README)
     trainer = Trainer(cfg, model, out, extra_state={"config": asdict(tcfg), "sources": json.dumps(alignment)})
     bs = min(cfg.batch_size, 16) if cfg.preset == "default" else 4
 

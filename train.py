@@ -72,6 +72,15 @@ DEFAULT_STEPS = {"default": {"tokenizer": 1200, "video": 500, "policy": 4000},
 DEFAULT_LR = {"tokenizer": 1e-3, "video": 1e-3, "policy": 3e-4}
 
 
+def stage_lr(cfg):
+    return cfg.lr or DEFAULT_LR[cfg.stage]
+
+
+def resolved(cfg, steps):
+    """The run's config as it runs (for config.json): --steps 0 and --lr 0 replaced by the stage's defaults."""
+    return asdict(dataclasses.replace(cfg, steps=steps, lr=stage_lr(cfg)))
+
+
 def model_configs(cfg, vocab):
     """Tokenizer and WAM configs for the preset."""
     t = tok.TokenizerConfig(aux=cfg.aux, aux_grad=cfg.aux_grad, encoder=cfg.encoder, dinov2_dir=cfg.dinov2_dir,
@@ -209,7 +218,7 @@ class Trainer:
         # pre-training), hence find_unused_parameters.
         self.ddp = (torch.nn.parallel.DistributedDataParallel(model, find_unused_parameters=True)
                     if self.world > 1 else model)
-        self.lr = cfg.lr or DEFAULT_LR[cfg.stage]
+        self.lr = stage_lr(cfg)
         self.opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=self.lr,
                                      weight_decay=0.01)
         self.ema = ema
@@ -359,7 +368,7 @@ def train_tokenizer(cfg):
     torch.manual_seed(cfg.seed)
     model = tok.LatentActionTokenizer(tcfg).to(cfg.device)
     os.makedirs(out, exist_ok=True)
-    write_json(os.path.join(out, "config.json"), {"train": asdict(cfg), "tokenizer": asdict(tcfg),
+    write_json(os.path.join(out, "config.json"), {"train": resolved(cfg, steps), "tokenizer": asdict(tcfg),
                                                   "sources": alignment})
     sampler = tok.ClipSampler(sources, tcfg.clip_frames, flip=True)  # half mirrored: the mask head overfits less (README)
     trainer = Trainer(cfg, model, out, extra_state={"config": asdict(tcfg), "sources": json.dumps(alignment)})
@@ -451,7 +460,7 @@ def train_video(cfg):
     torch.manual_seed(cfg.seed)
     model = wam.WorldActionModel(wcfg).to(cfg.device)
     os.makedirs(out, exist_ok=True)
-    write_json(os.path.join(out, "config.json"), {"train": asdict(cfg), "wam": asdict(wcfg)})
+    write_json(os.path.join(out, "config.json"), {"train": resolved(cfg, steps), "wam": asdict(wcfg)})
     sampler = tok.ClipSampler(sources, wcfg.video_frames + 1)
     trainer = Trainer(cfg, model, out, extra_state={"config": asdict(wcfg)})
     bs = cfg.batch_size if cfg.preset == "default" else 4
@@ -600,7 +609,7 @@ def train_policy(cfg):
         model.latent_mean.copy_(torch.as_tensor(flat.mean(0)))
         model.latent_std.copy_(torch.as_tensor(flat.std(0) + 1e-3))
     os.makedirs(out, exist_ok=True)
-    write_json(os.path.join(out, "config.json"), {"train": asdict(cfg), "wam": asdict(wcfg),
+    write_json(os.path.join(out, "config.json"), {"train": resolved(cfg, steps), "wam": asdict(wcfg),
                                                   "demos": len(episodes)})
     data = PolicyData(episodes, wcfg, latents)
     ema = EMA(model, cfg.ema)

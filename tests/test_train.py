@@ -23,6 +23,9 @@ def test_tiny_end_to_end_per_mode(tiny_runs):
         assert state["done"] and state["step"] == train.DEFAULT_STEPS["tiny"]["policy"]
         cfg = json.load(open(d / "config.json"))
         assert cfg["train"]["mode"] == mode and cfg["wam"]["mode"] == mode
+        # config.json records the steps and rate the run used, not the 0 that means "default"
+        assert cfg["train"]["steps"] == train.DEFAULT_STEPS["tiny"]["policy"]
+        assert cfg["train"]["lr"] == train.DEFAULT_LR["policy"]
         rows = [json.loads(l) for l in open(d / "metrics.jsonl")]
         assert rows and all(np.isfinite(r["loss"]) for r in rows)
         # The policy stage runs at its own default rate (DEFAULT_LR), not the tokenizer's.

@@ -1,7 +1,8 @@
 """Evaluation: the paper's experiments at CPU scale (Experiments; Tables 1, 2, 5, 6
 and Figure 7), side by side for fast / joint / lawa.
 
-  python evaluate.py                               # Table 1: success per task, 95% intervals
+  python evaluate.py                               # Table 1: success per task, 95% intervals,
+                                                   #   and where each first grasp went
   python evaluate.py --latency                     # Table 6: per-chunk latency, interleaved
   python evaluate.py --perturb all                 # Table 2: zero-shot robustness
   python evaluate.py --latent-intervention gaussian   # Table 5 (or: shuffle)
@@ -58,13 +59,20 @@ def rollout(model, task, seed, perturbation="none", severity=1.0, latent_hook=No
     g = torch.Generator().manual_seed(seed)
     hook = latent_hook(g) if latent_hook is not None else None
     queue, frames, success, unstable = [], [], False, False
+    start = env.grasp_target()
+    close_xy, moved = None, 0.0  # grasp diagnostics: see below
     for t in range(env.max_steps):
         if not queue:
             chunk = model.predict_action_chunk(obs, obs["instruction"], generator=g, latent_hook=hook)[0]
             queue = list(chunk[:exec_steps])
         if record:
             frames.append(np.concatenate([obs["base"], obs["wrist"]], 1))
-        obs, _, terminated, truncated, info = env.step(queue.pop(0))
+        action = queue.pop(0)
+        if close_xy is None and action[4] > 0 >= env._gripper_cmd:  # the first closing of the gripper
+            close_xy = float(np.linalg.norm(env.data.site_xpos[env._tcp][:2] - env.grasp_target()[:2]))
+        obs, _, terminated, truncated, info = env.step(action)
+        # How far the grasp target has been carried: lifted (objects) or pulled (the handle).
+        moved = max(moved, float(abs(env.grasp_target() - start)[0 if task == "drawer" else 2]))
         if info.get("unstable"):
             warnings.warn(f"{task} seed {seed}: physics went unstable; counted as a failure")
             unstable = True
@@ -77,7 +85,11 @@ def rollout(model, task, seed, perturbation="none", severity=1.0, latent_hook=No
     if record:
         frames.append(np.concatenate([obs["base"], obs["wrist"]], 1))
     env.close()
-    return {"success": success, "steps": t + 1, "unstable": unstable, "frames": frames if record else None}
+    # close_xy_mm: horizontal distance from the tool centre to the grasp target when the
+    # gripper first closes (None: it never closed); moved_mm: how far the target rose
+    # (the handle: how far it was pulled). They say where a failure happened.
+    return {"success": success, "steps": t + 1, "unstable": unstable, "frames": frames if record else None,
+            "close_xy_mm": None if close_xy is None else round(1000 * close_xy, 1), "moved_mm": round(1000 * moved, 1)}
 
 
 def heading_agreement(models, task, seeds):
@@ -158,7 +170,8 @@ def evaluate_success(models, tasks, episodes, seed0, perturbation="none", severi
                     tag = "" if perturbation == "none" else f"_{perturbation}"
                     write_video(os.path.join(videos_dir, f"{mode}_{task}{tag}_seed{seed}.mp4"), r["frames"])
                 records.append({"mode": mode, "task": task, "seed": seed, "success": bool(r["success"]),
-                                "steps": r["steps"], "unstable": r["unstable"], "perturbation": perturbation})
+                                "steps": r["steps"], "unstable": r["unstable"], "perturbation": perturbation,
+                                "close_xy_mm": r["close_xy_mm"], "moved_mm": r["moved_mm"]})
                 wins += r["success"]
                 bar.update(1)
                 bar.set_postfix(success=f"{wins / len(records):.2f}")
@@ -191,6 +204,26 @@ def table(agg, title):
                      + f" | {a['pc_success']:.1f} [{a['ci95'][0]:.1f}, {a['ci95'][1]:.1f}] |")
     n = next(iter(agg.values()))[tasks[0]]["n"]
     lines.append(f"\nSuccess rate (%), {n} episodes per task and mode on held-out seeds.\n")
+    return "\n".join(lines)
+
+
+def grasp_table(records, carried_mm=20.0):
+    """Where the first grasp went, per mode and task: the median horizontal miss (mm)
+    when the gripper first closed, and the share of episodes whose target was carried
+    at least `carried_mm` (lifted; the handle pulled)."""
+    tasks = list(dict.fromkeys(r["task"] for r in records))
+    lines = ["### Where the first grasp went", "", "| mode | " + " | ".join(tasks) + " |",
+             "|---|" + "---|" * len(tasks)]
+    for mode in dict.fromkeys(r["mode"] for r in records):
+        cells = []
+        for task in tasks:
+            rs = [r for r in records if r["mode"] == mode and r["task"] == task]
+            miss = [r["close_xy_mm"] for r in rs if r["close_xy_mm"] is not None]
+            carried = np.mean([r["moved_mm"] >= carried_mm for r in rs])
+            cells.append(f"{np.median(miss):.0f} mm, {100 * carried:.0f}%" if miss else f"never closed, {100 * carried:.0f}%")
+        lines.append(f"| {mode} | " + " | ".join(cells) + " |")
+    lines.append(f"\nMedian distance (tool centre to target, horizontal) when the gripper first closed; share of "
+                 f"episodes whose target rose (the drawer handle: was pulled) at least {carried_mm:.0f} mm.\n")
     return "\n".join(lines)
 
 
@@ -802,6 +835,7 @@ def run(a, modes, tasks, perturbs, out):
                                    videos_per=a.videos, exec_steps=a.exec_steps)
         agg = aggregate(records)
         md.append(table(agg, "Success (Table 1)"))
+        md.append(grasp_table(records))
         bar_chart(agg, os.path.join(out, "success.png"))
         summary = {m: {"average": per["average"]["pc_success"] / 100,
                        **{t: per[t]["pc_success"] / 100 for t in tasks}} for m, per in agg.items()}

@@ -632,6 +632,14 @@ class XArmEnv(gym.Env):
         upright = self.data.xmat[bid].reshape(3, 3)[2, 2] > 0.95
         return np.linalg.norm(vel[3:]) < 0.05 and upright and not self._touching_fingers(body)
 
+    def grasp_target(self):
+        """Where the task's first grasp belongs (privileged; for diagnostics): the
+        named block, the green block, the peg or the drawer handle. (3,) m."""
+        if self.task == "drawer":
+            return self.data.geom_xpos[self.model.geom("handle").id].copy()
+        body = {"pick_place": f"block_{self.target_color}", "stack": "block_green", "insert": "peg"}[self.task]
+        return self.body_pose(body)[0]
+
     def is_success(self):
         if self.task == "pick_place":
             b = f"block_{self.target_color}"

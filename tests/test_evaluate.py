@@ -157,3 +157,36 @@ def test_study_runs_and_resumes(tiny_data, tmp_path):
     t0 = time.time()
     p = run_script(*args, timeout=300)
     assert "policy" not in p.stderr and time.time() - t0 < 120
+
+
+class _ScriptedPolicy:
+    """Stands in for a WAM in rollout(): the privileged expert, or 'close at once'."""
+
+    def __init__(self, envs, close_at_once=False):
+        self.envs, self.close_at_once, self.expert = envs, close_at_once, None
+
+    def predict_action_chunk(self, obs, instruction, **kw):
+        if self.close_at_once:
+            return np.array([[[0, 0, 0, 0, 1.0]]], np.float32)
+        if self.expert is None:
+            self.expert = xarm_env.Expert(self.envs[-1])
+        return self.expert.act()[None, None]
+
+
+def test_grasp_diagnostics_measure_the_first_closing(monkeypatch):
+    envs = []
+    make = xarm_env.make_env
+    monkeypatch.setattr(xarm_env, "make_env", lambda *a, **k: envs.append(make(*a, **k)) or envs[-1])
+    seed = 1_000_003
+    # Closing at once, without moving: the miss is the initial distance, nothing is carried.
+    env = make("pick_place")
+    env.reset(seed=seed)
+    d0 = 1000 * np.linalg.norm(env.data.site_xpos[env._tcp][:2] - env.grasp_target()[:2])
+    r = evaluate.rollout(_ScriptedPolicy(envs, close_at_once=True), "pick_place", seed, exec_steps=1)
+    assert abs(r["close_xy_mm"] - d0) < 0.2 and r["moved_mm"] < 5 and not r["success"]
+    # The expert closes on its target and carries it.
+    for task in ("pick_place", "drawer"):
+        r = evaluate.rollout(_ScriptedPolicy(envs), task, seed, exec_steps=1)
+        assert r["success"] and r["close_xy_mm"] < 6 and r["moved_mm"] >= 20, (task, r)
+    table = evaluate.grasp_table([{"mode": "fast", "task": "drawer", **{k: r[k] for k in ("close_xy_mm", "moved_mm")}}])
+    assert "| fast |" in table and "100%" in table

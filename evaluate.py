@@ -60,7 +60,7 @@ def rollout(model, task, seed, perturbation="none", severity=1.0, latent_hook=No
     hook = latent_hook(g) if latent_hook is not None else None
     queue, frames, success, unstable = [], [], False, False
     start = env.grasp_target()
-    close_xy, moved = None, 0.0  # grasp diagnostics: see below
+    close_xy, moved, grip = None, 0.0, -1.0  # grasp diagnostics (see below); the env resets the gripper open
     for t in range(env.max_steps):
         if not queue:
             chunk = model.predict_action_chunk(obs, obs["instruction"], generator=g, latent_hook=hook)[0]
@@ -68,8 +68,9 @@ def rollout(model, task, seed, perturbation="none", severity=1.0, latent_hook=No
         if record:
             frames.append(np.concatenate([obs["base"], obs["wrist"]], 1))
         action = queue.pop(0)
-        if close_xy is None and action[4] > 0 >= env._gripper_cmd:  # the first closing of the gripper
-            close_xy = float(np.linalg.norm(env.data.site_xpos[env._tcp][:2] - env.grasp_target()[:2]))
+        if close_xy is None and action[4] > 0 >= grip:  # the first closing of the gripper
+            close_xy = float(np.linalg.norm(obs["state"][:2] - env.grasp_target()[:2]))  # state[:3]: tool centre
+        grip = action[4]
         obs, _, terminated, truncated, info = env.step(action)
         # How far the grasp target has been carried: lifted (objects) or pulled (the handle).
         moved = max(moved, float(abs(env.grasp_target() - start)[0 if task == "drawer" else 2]))

@@ -411,9 +411,10 @@ def tokenizer_metrics(path, data="data", batches=8):
 # (README, "The study"); "tiny" is for the tests.
 STUDY_BUDGETS = {
     "default": dict(preset="default", seeds=(0, 1, 2), tasks=xarm_env.TASKS, tokenizer_steps=500,
-                    video_steps=300, policy_steps=850, episodes=6, perturb_episodes=2, latency_chunks=30),
+                    video_steps=300, policy_steps=700, episodes=6, heading_episodes=20, perturb_episodes=2,
+                    latency_chunks=30),
     "tiny": dict(preset="tiny", seeds=(0,), tasks=("drawer",), tokenizer_steps=0, video_steps=0,
-                 policy_steps=0, episodes=1, perturb_episodes=1, latency_chunks=3),
+                 policy_steps=0, episodes=1, heading_episodes=1, perturb_episodes=1, latency_chunks=3),
 }
 FEW_SHOT = 0.1
 # The paper's numbers (RoboCasa, Tables 3, 6, 7 and Figure 6), printed beside ours.
@@ -497,21 +498,26 @@ def study(out, budget_name="default", data="data"):
         jobs.append((f"pretrain {name}", steps / 3.3 if j["stage"] == "tokenizer" else steps / 7.5,
                      lambda name=name, j=j, steps=steps: _pretrain(name, {**common, **j, "steps": steps})))
     for name, c in cells.items():
-        # measured: policy steps/s per mode, about 2 s per evaluated episode
+        # measured: policy steps/s per mode, loading (latent targets for lawa), about 1.5 s per
+        # evaluated episode, 0.2 s per heading seed
         est = b["policy_steps"] / {"fast": 5.4, "joint": 5.0, "lawa": 4.2}[c["mode"]]
-        est += 2 * len(b["tasks"]) * b["episodes"]
+        est += (25 if c["mode"] == "lawa" else 10) + len(b["tasks"]) * (1.5 * b["episodes"] + 0.2 * b["heading_episodes"])
         jobs.append((f"cell {name}", est, lambda name=name, c=c: _study_cell(name, c, b, common, cell_dir)))
     # Latency does not depend on the weights: random-init models at the default config
     # (no <runs>/<mode>/ckpt.pt exists under the study's runs, which are named by cell).
     jobs.append(("latency", 20, lambda: _study_extra(out, "latency", lambda: latency(runs, b["latency_chunks"])[0])))
     full = {m: tables["table1"][(m, 1.0)][0] for m in wam.MODES}
     for kind in ("gaussian", "shuffle"):
-        jobs.append((f"latent {kind}", 4 * len(b["tasks"]) * b["episodes"] * len(b["seeds"]),
+        jobs.append((f"latent {kind}", 1.5 * len(b["tasks"]) * b["episodes"] * len(b["seeds"]),
                      lambda kind=kind: _study_extra(out, f"intervention_{kind}", lambda: _study_intervention(
-                         [n for n in tables["table1"][("lawa", 1.0)]], kind, b, runs))))
-    jobs.append(("perturbations", 2 * 3 * len(xarm_env.PERTURBATIONS) * len(b["tasks"]) * b["perturb_episodes"],
+                         tables["table1"][("lawa", 1.0)], kind, b, out))))
+    jobs.append(("perturbations", 1.5 * 3 * len(xarm_env.PERTURBATIONS) * len(b["tasks"]) * b["perturb_episodes"],
                  lambda: _study_extra(out, "perturb", lambda: _study_perturb(full, b, runs))))
     remaining = sum(e for _, e, _ in jobs)
+    # Seconds spent per job, summed over every run of the command (a resumed job adds
+    # its new time), so the study's total cost is known however often it was interrupted.
+    timing_path = os.path.join(out, "timing.json")
+    timing = json.load(open(timing_path)) if os.path.exists(timing_path) else {}
     ran_est, ran_s, t0 = 0.0, 0.0, time.time()
     print(f"study ({budget_name}): {len(cells)} policies, {len(jobs)} jobs, estimated "
           f"{remaining / 3600:.1f} h on 2 cores; results in {out}/", file=sys.stderr)
@@ -521,11 +527,14 @@ def study(out, budget_name="default", data="data"):
             interrupted = fn() == "interrupted"
         except KeyboardInterrupt:  # during an evaluation: that job's results are not written
             interrupted = True
+        dt, remaining = time.time() - t, remaining - est
+        if dt > 1:  # jobs found finished on a rerun take no time and say nothing about speed
+            timing[name] = round(timing.get(name, 0.0) + dt, 1)
+            train.write_json(timing_path, timing)
         if interrupted:
             print(f"study interrupted at {name}; rerun the same command to resume", file=sys.stderr)
             return 130
-        dt, remaining = time.time() - t, remaining - est
-        if dt > 1:  # jobs found finished on a rerun take no time and say nothing about speed
+        if dt > 1:
             ran_est, ran_s = ran_est + est, ran_s + dt
         eta = remaining * (ran_s / ran_est if ran_est else 1.0)
         print(f"[study {i + 1}/{len(jobs)}] {name}: {dt:.0f} s; elapsed {(time.time() - t0) / 60:.1f} min, "
@@ -557,7 +566,15 @@ def _study_cell(name, c, b, common, cell_dir):
         return "interrupted"
     model, _ = train.load_policy(os.path.join(run, "ckpt.pt"))
     recs = evaluate_success({c["mode"]: model}, b["tasks"], b["episodes"], xarm_env.EVAL_SEED_OFFSET, desc=name)
-    train.write_json(path, {"cell": c, "records": recs, "success": aggregate(recs)[c["mode"]]})
+    # The held-out heading: a continuous measure of whether the policy finds its first
+    # target, informative where success is 0 (README, "Do the policies find their target").
+    heading, blind = {}, {}
+    seeds = range(xarm_env.EVAL_SEED_OFFSET, xarm_env.EVAL_SEED_OFFSET + b["heading_episodes"])
+    for task in b["tasks"]:
+        pol, blind[task] = heading_agreement({c["mode"]: model}, task, seeds)
+        heading[task] = pol[c["mode"]]
+    train.write_json(path, {"cell": c, "records": recs, "success": aggregate(recs)[c["mode"]],
+                            "heading": heading, "heading_blind": blind})
 
 
 def _study_extra(out, name, fn):
@@ -566,15 +583,17 @@ def _study_extra(out, name, fn):
         train.write_json(path, fn())
 
 
-def _study_intervention(names, kind, b, runs):
-    res = {}
+def _study_intervention(names, kind, b, out):
+    """Table 5 on the full-data LAWA seeds. The unperturbed success is the cell's own
+    (the same policy, seeds and policy noise), so only the intervention is rolled out."""
+    res = {"unperturbed": [], kind: []}
     for name in names:
-        model, _ = train.load_policy(os.path.join(runs, name, "ckpt.pt"))
-        hooks = latent_hooks(model.cfg)
-        for h in ("unperturbed", kind):
-            recs = evaluate_success({"lawa": model}, b["tasks"], b["episodes"], xarm_env.EVAL_SEED_OFFSET,
-                                    latent_hook=hooks[h], desc=f"{name} {h}")
-            res.setdefault(h, []).append(100 * float(np.mean([r["success"] for r in recs])))
+        cell = json.load(open(os.path.join(out, "cells", name + ".json")))
+        res["unperturbed"].append(cell["success"]["average"]["pc_success"])
+        model, _ = train.load_policy(os.path.join(out, "runs", name, "ckpt.pt"))
+        recs = evaluate_success({"lawa": model}, b["tasks"], b["episodes"], xarm_env.EVAL_SEED_OFFSET,
+                                latent_hook=latent_hooks(model.cfg)[kind], desc=f"{name} {kind}")
+        res[kind].append(100 * float(np.mean([r["success"] for r in recs])))
     return res
 
 
@@ -595,11 +614,14 @@ def _mean_std(values):
 
 def study_results(out, cells, tables, b):
     """Tables (mean ± std over seeds, the paper beside), plots and study.json."""
-    sr = {}
+    sr, per_task, heading, blind = {}, {}, {}, {}
     for name in cells:
         path = os.path.join(out, "cells", name + ".json")
         if os.path.exists(path):
-            sr[name] = json.load(open(path))["success"]["average"]["pc_success"]
+            cell = json.load(open(path))
+            sr[name] = cell["success"]["average"]["pc_success"]
+            per_task[name] = {t: cell["success"][t]["pc_success"] for t in b["tasks"]}
+            heading[name], blind = cell["heading"], cell["heading_blind"]  # blind: the same seeds in every cell
     extra = {}
     for name in ("latency", "intervention_gaussian", "intervention_shuffle", "perturb"):
         path = os.path.join(out, "cells", name + ".json")
@@ -621,6 +643,27 @@ def study_results(out, cells, tables, b):
             row += [fmt(t1[(m, f)]), fmt(PAPER["table1"][(m, f)])]
         md.append(f"| {m} | " + " | ".join(row) + " |")
     md.append(f"\nmean ± std over seeds {list(b['seeds'])}.\n")
+    tasks = list(b["tasks"])
+    md.append("### Table 1 per task: success (%) and held-out heading\n\nThe heading is the cosine between the "
+              "first chunk's horizontal direction and the expert's, on "
+              f"{b['heading_episodes']} held-out seeds per task (`--heading`); `blind` is one heading for every "
+              "scene.\n\n| mode | demos | " + " | ".join(f"{t} SR" for t in tasks) + " | "
+              + " | ".join(f"{t} heading" for t in tasks) + " |\n|---|---|" + "---|" * 2 * len(tasks))
+    t1_tasks = {}
+    for m in wam.MODES:
+        for f in (FEW_SHOT, 1.0):
+            names = [n for n in tables["table1"][(m, f)] if n in sr]
+            if not names:
+                continue
+            t1_tasks[f"{m}@{f:g}"] = {t: {"success": _mean_std([per_task[n][t] for n in names]),
+                                          "heading": _mean_std([heading[n][t] for n in names])} for t in tasks}
+            row = t1_tasks[f"{m}@{f:g}"]
+            md.append(f"| {m} | {100 * f:g}% | " + " | ".join(fmt(row[t]["success"]) for t in tasks) + " | "
+                      + " | ".join(f"{row[t]['heading'][0]:.2f} ± {row[t]['heading'][1]:.2f}" for t in tasks) + " |")
+    if blind:
+        md.append("| blind | | " + " | ".join("" for _ in tasks) + " | "
+                  + " | ".join(f"{blind[t]:.2f}" for t in tasks) + " |")
+    md.append("")
     md.append("## Table 3: egocentric pre-training (paper in brackets)\n\n"
               "| mode | few-shot w/o ego | w/ ego | full w/o ego | w/ ego |\n|---|---|---|---|---|")
     for m in wam.MODES:
@@ -660,10 +703,16 @@ def study_results(out, cells, tables, b):
         for m, per in extra["perturb"].items():
             md.append(f"| {m} | " + " | ".join(f"{per[x]:.1f}" for x in px) + " |")
         md.append(f"\n{b['perturb_episodes']} episodes per task, mode and perturbation.\n")
+    timing_path = os.path.join(out, "timing.json")
+    if os.path.exists(timing_path):
+        timing = json.load(open(timing_path))
+        md.append(f"Total time of the study's jobs: {sum(timing.values()) / 3600:.2f} h "
+                  f"(`timing.json`: seconds per job, summed over every run of the command).\n")
     text = "\n".join(md) + "\n"
     train.write_text(os.path.join(out, "study.md"), text)
     train.write_json(os.path.join(out, "study.json"), {
-        "budget": b, "success": sr, "table1": {f"{m}@{f:g}": v for (m, f), v in t1.items()}, **extra})
+        "budget": b, "success": sr, "table1": {f"{m}@{f:g}": v for (m, f), v in t1.items()},
+        "table1_per_task": t1_tasks, "heading": heading, "heading_blind": blind, **extra})
     _study_plots(out, t1, extra["latency"], {k: get(v) for k, v in tables["figure6"].items()})
     print(text)
     return sr

@@ -152,7 +152,12 @@ def test_study_runs_and_resumes(tiny_data, tmp_path):
     cells, _ = evaluate.study_plan((0,))
     assert set(res["success"]) == set(cells) and all(0 <= v <= 100 for v in res["success"].values())
     assert res["latency"]["lawa_gflop"] < res["latency"]["joint_gflop"] and res["perturb"]
-    assert "Table 7" in (out / "study.md").read_text()
+    md = (out / "study.md").read_text()
+    assert "Table 7" in md and "Table 1 per task" in md and "Total time of the study's jobs" in md
+    # Every cell also measures its held-out heading, a cosine.
+    assert set(res["heading"]) == set(cells) and all(-1 <= v <= 1 for h in res["heading"].values() for v in h.values())
+    timing = json.load(open(out / "timing.json"))
+    assert "perturbations" in timing and any(k.startswith("cell ") for k in timing) and all(v > 0 for v in timing.values())
     # A rerun finds every job done and trains nothing.
     t0 = time.time()
     p = run_script(*args, timeout=300)

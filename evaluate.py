@@ -628,6 +628,10 @@ def study_results(out, cells, tables, b):
         extra[name] = json.load(open(path)) if os.path.exists(path) else None
     fmt = lambda v: f"{v[0]:.1f} ± {v[1]:.1f}" if isinstance(v, tuple) else ("—" if v is None else f"{v:.1f}")
     get = sr.get
+    # A cell's held-out heading averaged over the tasks (None before the cell has run).
+    hmean = lambda name: float(np.mean(list(heading[name].values()))) if name in heading else None
+    hfmt = lambda v: "—" if v is None else f"{v:.2f}"
+    blind_note = f" (`blind`: {np.mean(list(blind.values())):.2f})" if blind else ""
     n_ep = len(b["tasks"]) * b["episodes"]
     md = [f"# LAWA at CPU scale: the study\n\nBudget `{json.dumps(b)}`. "
           f"Success (%) over {len(b['tasks'])} tasks x {b['episodes']} held-out episodes = {n_ep} episodes "
@@ -670,19 +674,27 @@ def study_results(out, cells, tables, b):
         paper = lambda f, e: PAPER["table1" if e else "table3_noego"][(m, f)]
         md.append(f"| {m} | " + " | ".join(f"{fmt(get(tables['table3'][(m, f, e)]))} ({paper(f, e)})"
                                          for f in (FEW_SHOT, 1.0) for e in (False, True)) + " |")
+    md.append(f"\nHeld-out heading, mean over tasks{blind_note}:\n\n| mode | few-shot w/o ego | w/ ego | full w/o ego | w/ ego |"
+              "\n|---|---|---|---|---|")
+    for m in wam.MODES:
+        md.append(f"| {m} | " + " | ".join(hfmt(hmean(tables['table3'][(m, f, e)]))
+                                         for f in (FEW_SHOT, 1.0) for e in (False, True)) + " |")
     md.append("\nseed 0.\n")
-    md.append("## Figure 6: fraction of egocentric video (full data)\n\n| mode | 10% | 50% | 100% |\n|---|---|---|---|")
+    md.append("## Figure 6: fraction of egocentric video (full data)\n\n| mode | 10% | 50% | 100% | "
+              "heading 10% | 50% | 100% |\n|---|---|---|---|---|---|---|")
     for m in ("fast", "lawa"):
-        md.append(f"| {m} | " + " | ".join(fmt(get(tables['figure6'][(m, e)])) for e in (0.1, 0.5, 1.0)) + " |")
-    md.append("\nseed 0; paper: lawa 77.2 -> 80.8 (full), fast +1.0.\n")
-    md.append("## Table 7: components\n\n| LA | EP | AL | few-shot | paper | full | paper |\n"
-              "|---|---|---|---|---|---|---|")
+        md.append(f"| {m} | " + " | ".join(fmt(get(tables['figure6'][(m, e)])) for e in (0.1, 0.5, 1.0)) + " | "
+                  + " | ".join(hfmt(hmean(tables['figure6'][(m, e)])) for e in (0.1, 0.5, 1.0)) + " |")
+    md.append(f"\nseed 0; heading: held-out, mean over tasks{blind_note}; paper: lawa 77.2 -> 80.8 (full), fast +1.0.\n")
+    md.append("## Table 7: components\n\n| LA | EP | AL | few-shot | paper | full | paper | heading few-shot | full |\n"
+              "|---|---|---|---|---|---|---|---|---|")
     for row, marks in (("none", ("", "", "")), ("+LA", ("x", "", "")), ("+LA+EP", ("x", "x", "")),
                        ("+LA+EP+Flow", ("x", "x", "Flow")), ("+LA+EP+Mask", ("x", "x", "Mask"))):
         p = PAPER["table7"][row]
         md.append("| " + " | ".join(marks) + f" | {fmt(get(tables['table7'][(row, FEW_SHOT)]))} | {p[0]} | "
-                  f"{fmt(get(tables['table7'][(row, 1.0)]))} | {p[1]} |")
-    md.append("\nseed 0.\n")
+                  f"{fmt(get(tables['table7'][(row, 1.0)]))} | {p[1]} | "
+                  f"{hfmt(hmean(tables['table7'][(row, FEW_SHOT)]))} | {hfmt(hmean(tables['table7'][(row, 1.0)]))} |")
+    md.append(f"\nseed 0; heading: held-out, mean over tasks{blind_note}.\n")
     if extra["latency"]:
         lat = extra["latency"]
         md.append("## Table 6: latency per action chunk (this CPU, batch 1)\n\n| mode | ms | GFLOP | paper (A800, ms) |"

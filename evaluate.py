@@ -134,6 +134,19 @@ def write_video(path, frames, fps=10, scale=4):
     os.replace(tmp, path)
 
 
+def write_stills(path, frames, n=6, scale=2):
+    """A PNG strip of `n` evenly spaced frames (first and last included), for a README
+    or a quick look without a video player; written to a temp file, then renamed."""
+    import cv2
+    pick = np.linspace(0, len(frames) - 1, min(n, len(frames))).round().astype(int)
+    gap = np.full((frames[0].shape[0], 2, 3), 255, np.uint8)  # a white line between frames
+    strip = np.concatenate([x for i in pick for x in (frames[i], gap)][:-1], 1)
+    strip = cv2.resize(strip, (strip.shape[1] * scale, strip.shape[0] * scale), interpolation=cv2.INTER_NEAREST)
+    tmp = path[:-4] + ".tmp.png"
+    cv2.imwrite(tmp, strip[..., ::-1])
+    os.replace(tmp, path)
+
+
 def find_policies(runs, modes):
     found = {}
     for m in modes:
@@ -169,7 +182,9 @@ def evaluate_success(models, tasks, episodes, seed0, perturbation="none", severi
                 if rec:
                     os.makedirs(videos_dir, exist_ok=True)
                     tag = "" if perturbation == "none" else f"_{perturbation}"
-                    write_video(os.path.join(videos_dir, f"{mode}_{task}{tag}_seed{seed}.mp4"), r["frames"])
+                    name = os.path.join(videos_dir, f"{mode}_{task}{tag}_seed{seed}")
+                    write_video(name + ".mp4", r["frames"])
+                    write_stills(name + ".png", r["frames"])
                 records.append({"mode": mode, "task": task, "seed": seed, "success": bool(r["success"]),
                                 "steps": r["steps"], "unstable": r["unstable"], "perturbation": perturbation,
                                 "close_xy_mm": r["close_xy_mm"], "moved_mm": r["moved_mm"]})
@@ -344,7 +359,11 @@ def imagine(models, runs, out_dir, tasks, seed):
             env.close()
             path = os.path.join(out_dir, f"imagine_{task}.mp4")
             write_video(path, frames, fps=5)
-            written.append(path)
+            # The first three chunks as a still: one column per future frame, rows real /
+            # imagined / mask (each frame of `frames` is those three side by side).
+            cols = [np.concatenate(np.split(f, 3, axis=1), 0) for f in frames[:3 * lawa.cfg.video_frames]]
+            write_stills(path[:-4] + ".png", cols, n=len(cols))
+            written += [path, path[:-4] + ".png"]
     # Attention maps: action queries -> base-camera tokens (the first 16 obs tokens).
     tiles = []
     for mode in ("fast", "lawa"):
@@ -355,11 +374,12 @@ def imagine(models, runs, out_dir, tasks, seed):
         for task in tasks:
             env = xarm_env.make_env(task)
             obs, _ = env.reset(seed=seed)
+            g = torch.Generator().manual_seed(seed)  # seeded, so the map is the same on every run
             for _ in range(10):  # a few steps in, once the arm is moving
-                obs, *_ = env.step(model.predict_action_chunk(obs, obs["instruction"])[0][0])
+                obs, *_ = env.step(model.predict_action_chunk(obs, obs["instruction"], generator=g)[0][0])
             env.close()
             _, out = model.predict_action_chunk(obs, obs["instruction"], return_all=True, need_weights=True,
-                                                generator=torch.Generator().manual_seed(seed))
+                                                generator=g)
             w = out["attention"][0]                                   # (h, S_q, S_obs + S_q)
             n_act, n_tok = model.cfg.horizon, model.cfg.frame_tokens
             att = w[:, -n_act:, :n_tok].mean((0, 1))                  # action rows, base-camera columns

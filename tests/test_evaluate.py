@@ -45,6 +45,8 @@ def test_success_table_outputs_and_determinism(tiny_runs, tmp_path):
     assert len(vids) == 3
     cap = cv2.VideoCapture(str(vids[0]))
     assert cap.read()[0] and cap.get(cv2.CAP_PROP_FRAME_COUNT) > 1
+    still = cv2.imread(str(vids[0])[:-4] + ".png")  # six frames (base | wrist, 64 x 128 each) at 2x
+    assert still is not None and still.shape == (128, 2 * (6 * 128 + 5 * 2), 3)
     run_script(*args, "--out", str(tmp_path / "b"), "--videos", "0")
     a = json.load(open(tmp_path / "a" / "eval_info.json"))["per_episode"]
     b = json.load(open(tmp_path / "b" / "eval_info.json"))["per_episode"]
@@ -76,6 +78,9 @@ def test_imagine_and_tokenizer(tiny_runs, tiny_data, tmp_path):
     p = run_script("evaluate.py", "--runs", str(tiny_runs), "--tasks", "pick_place", "--imagine", "--out", str(tmp_path))
     assert (tmp_path / "imagine" / "imagine_pick_place.mp4").exists()
     assert (tmp_path / "imagine" / "attention.png").exists()
+    import cv2
+    still = cv2.imread(str(tmp_path / "imagine" / "imagine_pick_place.png"))  # rows real / imagined / mask
+    assert still is not None and still.shape[0] == 2 * 3 * 64
     p = run_script("evaluate.py", "--runs", str(tiny_runs), "--tokenizer", "--data", str(tiny_data), "--json",
                    "--out", str(tmp_path))
     res = _last_json(p)

@@ -518,9 +518,9 @@ def study(out, budget_name="default", data="data"):
         jobs.append((f"pretrain {name}", steps / 3.3 if j["stage"] == "tokenizer" else steps / 7.5,
                      lambda name=name, j=j, steps=steps: _pretrain(name, {**common, **j, "steps": steps})))
     for name, c in cells.items():
-        # measured: policy steps/s per mode, loading (latent targets for lawa), about 1.5 s per
-        # evaluated episode, 0.2 s per heading seed
-        est = b["policy_steps"] / {"fast": 5.4, "joint": 5.0, "lawa": 4.2}[c["mode"]]
+        # measured in the default study: policy steps/s per mode, loading (latent targets for
+        # lawa), about 1.5 s per evaluated episode, 0.2 s per heading seed
+        est = b["policy_steps"] / {"fast": 5.4, "joint": 4.6, "lawa": 3.7}[c["mode"]]
         est += (25 if c["mode"] == "lawa" else 10) + len(b["tasks"]) * (1.5 * b["episodes"] + 0.2 * b["heading_episodes"])
         jobs.append((f"cell {name}", est, lambda name=name, c=c: _study_cell(name, c, b, common, cell_dir)))
     # Latency does not depend on the weights: random-init models at the default config
@@ -528,10 +528,10 @@ def study(out, budget_name="default", data="data"):
     jobs.append(("latency", 20, lambda: _study_extra(out, "latency", lambda: latency(runs, b["latency_chunks"])[0])))
     full = {m: tables["table1"][(m, 1.0)][0] for m in wam.MODES}
     for kind in ("gaussian", "shuffle"):
-        jobs.append((f"latent {kind}", 1.5 * len(b["tasks"]) * b["episodes"] * len(b["seeds"]),
+        jobs.append((f"latent {kind}", 2.6 * len(b["tasks"]) * b["episodes"] * len(b["seeds"]),  # 2.6 s per episode
                      lambda kind=kind: _study_extra(out, f"intervention_{kind}", lambda: _study_intervention(
                          tables["table1"][("lawa", 1.0)], kind, b, out))))
-    jobs.append(("perturbations", 1.5 * 3 * len(xarm_env.PERTURBATIONS) * len(b["tasks"]) * b["perturb_episodes"],
+    jobs.append(("perturbations", 2.3 * 3 * len(xarm_env.PERTURBATIONS) * len(b["tasks"]) * b["perturb_episodes"],
                  lambda: _study_extra(out, "perturb", lambda: _study_perturb(full, b, runs))))
     remaining = sum(e for _, e, _ in jobs)
     # Seconds spent per job, summed over every run of the command (a resumed job adds

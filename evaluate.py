@@ -531,6 +531,7 @@ def study(out, budget_name="default", data="data"):
         jobs.append((f"latent {kind}", 2.6 * len(b["tasks"]) * b["episodes"] * len(b["seeds"]),  # 2.6 s per episode
                      lambda kind=kind: _study_extra(out, f"intervention_{kind}", lambda: _study_intervention(
                          tables["table1"][("lawa", 1.0)], kind, b, out))))
+    # 2.3 s per perturbed episode (the three modes' average)
     jobs.append(("perturbations", 2.3 * 3 * len(xarm_env.PERTURBATIONS) * len(b["tasks"]) * b["perturb_episodes"],
                  lambda: _study_extra(out, "perturb", lambda: _study_perturb(full, b, runs))))
     remaining = sum(e for _, e, _ in jobs)

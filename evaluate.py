@@ -552,11 +552,10 @@ def study(out, budget_name="default", data="data"):
         if dt > 1:  # jobs found finished on a rerun take no time and say nothing about speed
             timing[name] = round(timing.get(name, 0.0) + dt, 1)
             train.write_json(timing_path, timing)
+            ran_est, ran_s = ran_est + est, ran_s + dt
         if interrupted:
             print(f"study interrupted at {name}; rerun the same command to resume", file=sys.stderr)
             return 130
-        if dt > 1:
-            ran_est, ran_s = ran_est + est, ran_s + dt
         eta = remaining * (ran_s / ran_est if ran_est else 1.0)
         print(f"[study {i + 1}/{len(jobs)}] {name}: {dt:.0f} s; elapsed {(time.time() - t0) / 60:.1f} min, "
               f"ETA {eta / 60:.1f} min", file=sys.stderr)

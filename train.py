@@ -46,7 +46,7 @@ class TrainConfig:
     resume: bool = True             # continue from <out>/ckpt.pt when it exists
     data: str = "data"              # data root: <data>/robot, <data>/ego
     video_dirs: str = ""            # extra real-video folders (comma-separated) for the tokenizer
-    episodes_per_task: int = 50     # demos collected per task when data/robot is missing
+    episodes_per_task: int = 100    # demos collected per task when data/robot is missing
     ego_episodes: int = 80          # egocentric clips generated when data/ego is missing
     no_ego: bool = False            # robot video only (egocentric-pre-training ablation, Table 3)
     ego_fraction: float = 1.0       # fraction of the ego clips used (Figure 6)
@@ -58,6 +58,7 @@ class TrainConfig:
     perceptual: str = "ssim"        # tokenizer perceptual loss: ssim | lpips (needs the lpips package)
     no_video_pretrain: bool = False  # start the policy's video expert from scratch
     tau_shift: float = wam.WAMConfig.tau_shift_action  # flow-time shift of the latent and action branches (1 = uniform tau)
+    lambda_video: float = wam.WAMConfig.lambda_video  # Eq. (4) weight of the video loss (0: the plain-policy yardstick)
     log_every: int = 25             # steps between metrics.jsonl rows
     ckpt_every: int = 200           # steps between checkpoints
     ema: float = 0.995              # EMA decay of the policy weights used for evaluation
@@ -85,7 +86,8 @@ def model_configs(cfg, vocab):
     """Tokenizer and WAM configs for the preset."""
     t = tok.TokenizerConfig(aux=cfg.aux, aux_grad=cfg.aux_grad, encoder=cfg.encoder, dinov2_dir=cfg.dinov2_dir,
                             perceptual=cfg.perceptual)
-    w = wam.WAMConfig(mode=cfg.mode, vocab=vocab, tau_shift_latent=cfg.tau_shift, tau_shift_action=cfg.tau_shift)
+    w = wam.WAMConfig(mode=cfg.mode, vocab=vocab, state_dim=xarm_env.STATE_DIM,
+                      tau_shift_latent=cfg.tau_shift, tau_shift_action=cfg.tau_shift, lambda_video=cfg.lambda_video)
     if cfg.preset == "tiny":
         t = dataclasses.replace(t, dim=32, heads=2, decoder_layers=1, mask_dim=32)
         w = dataclasses.replace(w, dim=32, heads=2, layers=1, denoise_steps=2)
@@ -673,6 +675,7 @@ def parse_config(argv=None):
               (cfg.steps >= 0, f"--steps must be >= 0, got {cfg.steps}"),
               (cfg.lr >= 0, f"--lr must be >= 0 (0 = the stage's default), got {cfg.lr}"),
               (cfg.tau_shift > 0, f"--tau-shift must be > 0, got {cfg.tau_shift}"),
+              (cfg.lambda_video >= 0, f"--lambda-video must be >= 0, got {cfg.lambda_video}"),
               (cfg.device == "cpu" or torch.cuda.is_available(), f"--device {cfg.device} asked for, but CUDA is not available")]
     for ok, msg in checks:
         if not ok:

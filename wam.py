@@ -64,7 +64,7 @@ class WAMConfig:
     dim: int = 96                   # token width of every expert
     heads: int = 4                  # heads of the joint attention
     layers: int = 4                 # joint layers (each expert has a block per layer)
-    state_dim: int = 12             # proprioception
+    state_dim: int = 17             # proprioception (measured and commanded pose, gripper, joints)
     action_dim: int = 5             # dx, dy, dz, dyaw, gripper
     tau_shift_video: float = 5.0    # flow-time shift s for the video branch (Fast-WAM uses 5)
     tau_shift_latent: float = 10.0  # ... latent branch: mostly near noise, where o_t must be read (README)
@@ -179,19 +179,30 @@ class JointLayer(nn.Module):
 class ObservationStem(nn.Module):
     """The clean current frame at full resolution: stride-2 convolutions down to the
     frame_tokens grid (64x64 -> 4x4 = 16 tokens). The frozen 2x-pooled patches of z
-    leave a 4 cm block 2-3 pixels wide, too little for cm-level control."""
+    leave a block 2-3 pixels wide, too little for cm-level control. The instruction
+    modulates every hidden feature map (FiLM, as in RT-1): which block is the named
+    one is decided where colours are still pixels, not after pooling into tokens."""
 
     def __init__(self, dim, image_size, grid):
         super().__init__()
         n = int(round(math.log2(image_size // grid)))
         chans = [3] + [min(dim, 32 * 2 ** i) for i in range(n - 1)] + [dim]
-        layers = []
-        for i in range(n):
-            layers += [nn.Conv2d(chans[i], chans[i + 1], 3, 2, 1)] + ([nn.GELU()] if i < n - 1 else [])
-        self.net = nn.Sequential(*layers)
+        self.convs = nn.ModuleList(nn.Conv2d(chans[i], chans[i + 1], 3, 2, 1) for i in range(n))
+        self.films = nn.ModuleList(nn.Linear(dim, 2 * chans[i + 1]) for i in range(n - 1))
+        for f in self.films:  # zero-init: starts as the plain stem
+            nn.init.zeros_(f.weight)
+            nn.init.zeros_(f.bias)
 
-    def forward(self, x):  # (B, 3, H, W) in [0, 1] -> (B, grid^2, D)
-        return self.net(x * 2 - 1).flatten(2).transpose(1, 2)
+    def forward(self, x, lang=None):  # x (B, 3, H, W) in [0, 1], lang (B, D) -> (B, grid^2, D)
+        x = x * 2 - 1
+        for i, conv in enumerate(self.convs):
+            x = conv(x)
+            if i < len(self.films):
+                if lang is not None:
+                    gamma, beta = self.films[i](lang)[:, :, None, None].chunk(2, 1)  # (B, C, 1, 1) each
+                    x = x * (1 + gamma) + beta
+                x = F.gelu(x)
+        return x.flatten(2).transpose(1, 2)
 
 
 class FinalLayer(nn.Module):
@@ -260,15 +271,15 @@ class WorldActionModel(nn.Module):
         """images {camera: (B, 3, H, W) in [0,1]} (base required, wrist optional);
         words (B, W) ids; state (B, 12) or None. Returns obs tokens (B, S_obs, D)
         and the context vector (B, D) that every expert's adaLN also receives."""
-        toks = []
-        for i, cam in enumerate(("base", "wrist")):
-            if images.get(cam) is None:
-                continue
-            toks.append(self.video_obs_stem[cam](images[cam]) + self.video_spatial_pos + self.video_frame_emb[i])
         emb = self.word_emb(words)                                                     # (B, W, D)
         present = (words > 0).float().unsqueeze(-1)
         lang = (emb * present).sum(1) / present.sum(1).clamp(min=1)                    # (B, D)
         lang = torch.where(present.sum(1) > 0, lang, self.word_emb.weight[0].expand_as(lang))
+        toks = []
+        for i, cam in enumerate(("base", "wrist")):
+            if images.get(cam) is None:
+                continue
+            toks.append(self.video_obs_stem[cam](images[cam], lang) + self.video_spatial_pos + self.video_frame_emb[i])
         if state is None:
             prop = self.null_proprio.expand(words.shape[0], -1)
         else:

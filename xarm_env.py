@@ -50,7 +50,10 @@ WORKSPACE_LO = np.array([0.20, -0.35, 0.012])  # tool centre point bounds (m)
 WORKSPACE_HI = np.array([0.70, 0.35, 0.45])
 IMAGE_SIZE = 64
 CAMERAS = ("base", "wrist")
-STATE_DIM = 12  # tcp xyz (3), yaw (1), gripper opening (1), joints (7)
+# tcp xyz (3), yaw (1), gripper opening (1), joints (7), and the commanded pose the
+# controller tracks: target xyz (3), target yaw (1), gripper command (1). A real
+# xArm reports both; the experts act on the commanded pose, so it must be observed.
+STATE_DIM = 17
 ACTION_DIM = 5  # dx, dy, dz, dyaw, gripper
 
 HOME_Q = np.array([0.0, -0.247, 0.0, 0.909, 0.0, 1.15644, 0.0])
@@ -59,7 +62,8 @@ JOINT_RANGES = np.array([
     [-6.28319, 6.28319], [-1.69297, 3.14159], [-6.28319, 6.28319]])
 
 TASKS = ("pick_place", "stack", "drawer", "insert")
-MAX_STEPS = {"pick_place": 90, "stack": 180, "drawer": 90, "insert": 140}
+MAX_STEPS = {"pick_place": 60, "stack": 120, "drawer": 50, "insert": 100}  # about 1.5x the expert's longest
+PICK_PLACE_BLOCKS = 2  # the named block and one distractor, colours drawn from COLORS
 COLORS = {"red": (0.85, 0.15, 0.12), "green": (0.15, 0.7, 0.2),
           "blue": (0.15, 0.3, 0.85), "yellow": (0.9, 0.8, 0.1)}
 
@@ -145,8 +149,13 @@ def _fmt(v):
     return " ".join(f"{x:.6g}" for x in np.ravel(v))
 
 
-BASE_CAM_POS = np.array([0.56, -0.46, 0.36])
-BASE_CAM_TARGET = np.array([0.45, 0.0, 0.06])
+# The base camera looks down on the object region from the robot's right front, so
+# that a 5 cm block is 8-10 px wide at 64x64 (a low side view left 4 cm blocks 4-5 px).
+BASE_CAM_POS = np.array([0.62, -0.42, 0.52])
+BASE_CAM_TARGET = np.array([0.46, 0.0, 0.04])
+BASE_CAM_FOVY = 40
+BLOCK_HALF = 0.025  # half the edge of the 5 cm blocks (pick_place, stack)
+PLATE_TOP = 0.008
 
 
 def _robot_xml():
@@ -215,17 +224,18 @@ def _wrist_xyaxes():
 
 def _task_xml(task):
     """Objects for one task. Poses are set at reset, so any value here is a default."""
-    cube = 'type="box" size="0.02 0.02 0.02" mass="0.05" class="object"'
+    h = BLOCK_HALF
+    cube = f'type="box" size="{h} {h} {h}" mass="0.05" class="object"'
     if task == "pick_place":
         bodies = "".join(
-            f'<body name="block_{c}" pos="0.4 {0.1 * i - 0.15} 0.02"><freejoint/>'
+            f'<body name="block_{c}" pos="0.4 {0.1 * i - 0.15} {h}"><freejoint/>'
             f'<geom name="block_{c}" {cube} rgba="{_fmt(rgb)} 1"/></body>'
             for i, (c, rgb) in enumerate(COLORS.items()))
-        return bodies + ('<body name="plate" pos="0.5 0 0"><geom name="plate" type="cylinder" '
-                         'size="0.06 0.004" pos="0 0 0.004" rgba="0.92 0.92 0.95 1" class="object"/></body>')
+        return bodies + (f'<body name="plate" pos="0.5 0 0"><geom name="plate" type="cylinder" '
+                         f'size="0.06 {PLATE_TOP / 2}" pos="0 0 {PLATE_TOP / 2}" rgba="0.92 0.92 0.95 1" class="object"/></body>')
     if task == "stack":
         return "".join(
-            f'<body name="block_{c}" pos="0.4 {0.1 * i - 0.1} 0.02"><freejoint/>'
+            f'<body name="block_{c}" pos="0.4 {0.1 * i - 0.1} {h}"><freejoint/>'
             f'<geom name="block_{c}" {cube} rgba="{_fmt(COLORS[c])} 1"/></body>'
             for i, c in enumerate(("red", "green", "blue")))
     if task == "drawer":
@@ -250,8 +260,8 @@ def _task_xml(task):
           </body>
         </body>"""
     if task == "insert":
-        # Square peg 30 mm, square hole 35 mm: 2.5 mm clearance per side.
-        h, t = 0.0175, 0.012
+        # Square peg 30 mm, square hole 38 mm: 4 mm clearance per side.
+        h, t = 0.019, 0.012
         wall = 'class="object" rgba="0.45 0.45 0.5 1"'
         return f"""
         <body name="peg" pos="0.4 -0.1 0.04"><freejoint/>
@@ -303,7 +313,7 @@ def build_xml(task):
           contype="0" conaffinity="0"/>
     <geom name="floor" type="plane" size="3 3 0.1" pos="0 0 -0.8" rgba="0.35 0.35 0.4 1"
           contype="0" conaffinity="0"/>
-    <camera name="base" pos="{_fmt(BASE_CAM_POS)}" xyaxes="{_fmt(np.concatenate([right, up]))}" fovy="60"/>
+    <camera name="base" pos="{_fmt(BASE_CAM_POS)}" xyaxes="{_fmt(np.concatenate([right, up]))}" fovy="{BASE_CAM_FOVY}"/>
     <body name="robot" childclass="arm">
       {_robot_xml()}
     </body>
@@ -450,17 +460,17 @@ class XArmEnv(gym.Env):
         self.target_color = None
         if self.task == "pick_place":
             colors = list(COLORS)
-            chosen = [colors[i] for i in rng.permutation(4)[:3]]
-            self.target_color = chosen[0]
-            pts = sample(4, 0.1)
-            for c in colors:  # the unused colour is parked off the table, out of view
-                set_free(f"block_{c}", (0.0, 1.5 + colors.index(c) * 0.1), 0.02, 0.0)
-            for c, p in zip(chosen, pts[:3]):
-                set_free(f"block_{c}", p, 0.02, rng.uniform(-math.pi / 4, math.pi / 4))
-            m.body_pos[m.body("plate").id][:2] = pts[3]
+            chosen = [colors[i] for i in rng.permutation(len(colors))[:PICK_PLACE_BLOCKS]]
+            self.target_color = chosen[0]  # the others are distractors
+            pts = sample(PICK_PLACE_BLOCKS + 1, 0.11)
+            for c in colors:  # unused colours are parked off the table, out of view
+                set_free(f"block_{c}", (0.0, 1.5 + colors.index(c) * 0.1), BLOCK_HALF, 0.0)
+            for c, p in zip(chosen, pts[:-1]):
+                set_free(f"block_{c}", p, BLOCK_HALF, rng.uniform(-math.pi / 4, math.pi / 4))
+            m.body_pos[m.body("plate").id][:2] = pts[-1]
         elif self.task == "stack":
-            for c, p in zip(("red", "green", "blue"), sample(3, 0.09)):
-                set_free(f"block_{c}", p, 0.02, rng.uniform(-math.pi / 4, math.pi / 4))
+            for c, p in zip(("red", "green", "blue"), sample(3, 0.11)):
+                set_free(f"block_{c}", p, BLOCK_HALF, rng.uniform(-math.pi / 4, math.pi / 4))
         elif self.task == "drawer":
             y = shift[1] + rng.uniform(-0.12, 0.12) * spread
             m.body_pos[m.body("cabinet").id][:2] = (0.62 + rng.uniform(-0.03, 0.03), y)
@@ -570,8 +580,8 @@ class XArmEnv(gym.Env):
     def state(self):
         d = self.data
         opening = float(d.qpos[self._finger_qadr].sum())
-        return np.concatenate([d.site_xpos[self._tcp], [self._tcp_yaw(), opening],
-                               d.qpos[self._arm_qadr]]).astype(np.float32)
+        return np.concatenate([d.site_xpos[self._tcp], [self._tcp_yaw(), opening], d.qpos[self._arm_qadr],
+                               self._target_pos, [self._target_yaw, self._gripper_cmd]]).astype(np.float32)
 
     def _render_camera(self, cam):
         if self._renderer is None:
@@ -645,12 +655,12 @@ class XArmEnv(gym.Env):
             b = f"block_{self.target_color}"
             p, _ = self.body_pose(b)
             plate = self.model.body_pos[self.model.body("plate").id]
-            return bool(np.linalg.norm(p[:2] - plate[:2]) < 0.05 and abs(p[2] - 0.028) < 0.008
+            return bool(np.linalg.norm(p[:2] - plate[:2]) < 0.05 and abs(p[2] - PLATE_TOP - BLOCK_HALF) < 0.008
                         and self._resting(b))
         if self.task == "stack":
             (r, _), (g, _), (b, _) = (self.body_pose(f"block_{c}") for c in ("red", "green", "blue"))
-            ok = lambda lo, hi: np.linalg.norm(hi[:2] - lo[:2]) < 0.02 and abs(hi[2] - lo[2] - 0.04) < 0.008
-            return bool(r[2] < 0.03 and ok(r, g) and ok(g, b) and self._resting("block_blue")
+            ok = lambda lo, hi: np.linalg.norm(hi[:2] - lo[:2]) < 0.02 and abs(hi[2] - lo[2] - 2 * BLOCK_HALF) < 0.008
+            return bool(r[2] < BLOCK_HALF + 0.01 and ok(r, g) and ok(g, b) and self._resting("block_blue")
                         and self._resting("block_green"))
         if self.task == "drawer":
             return bool(self.data.qpos[self.model.jnt_qposadr[self.model.joint("drawer").id]] > 0.10)
@@ -683,101 +693,132 @@ for _t in TASKS:
 # Scripted experts (privileged state)
 # ----------------------------------------------------------------------------
 class Expert:
-    """Waypoint follower on the simulator state: each waypoint is a function of the
-    live state, so the expert corrects for noise and slips."""
+    """Scripted expert, designed to be imitated from what the policy observes.
+
+    A plan is a list of phases. A `move` heads for a goal computed from the live
+    simulator state (so the expert corrects for noise and slips) along a funnel:
+    the goal height rises with the remaining horizontal (and yaw) error, so the
+    gripper travels high, descends while it arrives and never stops between
+    phases; far from the goal every action is at full speed. A `grip` holds the
+    pose while the gripper closes or opens, and ends on the gripper opening, which
+    the state shows. No phase waits on a hidden counter, so the expert's action is
+    a function of the scene and the state the policy sees.
+    """
+    FUNNEL = 3.0       # m of clearance per m of horizontal error (moves): steep, to pass beside a stack
+    YAW_WEIGHT = 0.05  # m of "error" per rad of yaw error, in the funnel
 
     def __init__(self, env, noise=0.0, rng=None):
         self.env, self.noise = env, noise
         self.rng = rng or np.random.default_rng(0)
-        self.stage, self.hold = 0, 0
+        self.stage = 0
         self.plan = getattr(self, f"_plan_{env.task}")()
 
-    # A waypoint: (goal fn -> (pos, yaw), gripper, tolerance m, frames to hold after reaching)
+    # Phases: ("move", goal_fn -> (xyz, yaw), gripper, lift m, funnel slope, tolerance m)
+    #         ("grip", gripper, done_fn -> bool)
+    def _move(self, goal, grip, lift=0.10, slope=FUNNEL, tol=0.004):
+        return ("move", goal, grip, lift, slope, tol)
+
+    def _grip(self, grip, done):
+        return ("grip", grip, done)
+
     def _grasp_yaw(self, obj_yaw, period=math.pi / 2):
         return _wrap(obj_yaw - self.env.closing_axis_angle, period)
 
-    def _pick(self, body, half_height=0.02, grip_z=None, then=()):
-        e = self.env
-        grip_z = half_height if grip_z is None else grip_z
-        yaw = lambda: self._grasp_yaw(e.body_pose(body)[1])
-        above = lambda: (e.body_pose(body)[0] + [0, 0, 0.1], yaw())
-        at = lambda: (np.r_[e.body_pose(body)[0][:2], grip_z], yaw())
-        return [(above, -1, 0.01, 0), (at, -1, 0.003, 2), (at, 1, 0.003, 4),
-                (lambda: (np.r_[e._target_pos[:2], grip_z + 0.12], e._target_yaw), 1, 0.01, 0)] + list(then)
+    def _opening(self):
+        return float(self.env.data.qpos[self.env._finger_qadr].sum())
 
-    def _place(self, xy_fn, z, yaw_fn=None):
+    def _pick(self, body, width, grip_z):
+        """Over the object, down the funnel, close until the fingers hold it, lift."""
         e = self.env
-        yaw_fn = yaw_fn or (lambda: e._target_yaw)
-        return [(lambda: (np.r_[xy_fn(), z + 0.08], yaw_fn()), 1, 0.006, 1),
-                (lambda: (np.r_[xy_fn(), z], yaw_fn()), 1, 0.003, 2),
-                (lambda: (np.r_[xy_fn(), z], yaw_fn()), -1, 0.003, 3),
-                (lambda: (np.r_[e._target_pos[:2], z + 0.1], e._target_yaw), -1, 0.01, 0)]
+        at = lambda: (np.r_[e.body_pose(body)[0][:2], grip_z], self._grasp_yaw(e.body_pose(body)[1]))
+        return [self._move(at, -1), self._grip(1, lambda: self._opening() < width + 0.004),
+                self._move(self._rise(0.06), 1, lift=0.0, tol=0.01)]  # straight up, clear of its neighbours
+
+    def _place(self, goal, width, lift=0.10, slope=FUNNEL, tol=0.004):
+        """Carry to `goal` (the TCP pose at release), open until the fingers clear it."""
+        return [self._move(goal, 1, lift, slope, tol), self._grip(-1, lambda: self._opening() > width + 0.012),
+                self._move(self._rise(0.06), -1, lift=0.0)]
+
+    def _rise(self, dz):
+        """Goal dz above where the gripper is when the phase starts."""
+        start = {}
+
+        def goal():
+            start.setdefault("pose", (self.env._target_pos + [0, 0, dz], self.env._target_yaw))
+            return start["pose"]
+        return goal
 
     def _plan_pick_place(self):
         e = self.env
-        plate = lambda: e.model.body_pos[e.model.body("plate").id][:2].copy()
-        return self._pick(f"block_{e.target_color}") + self._place(plate, 0.008 + 0.02 + 0.006)
+        b, w = f"block_{e.target_color}", 2 * BLOCK_HALF
+        plate = lambda: (np.r_[e.model.body_pos[e.model.body("plate").id][:2], PLATE_TOP + BLOCK_HALF + 0.004],
+                         e._target_yaw)
+        return self._pick(b, w, BLOCK_HALF) + self._place(plate, w)
 
     def _plan_stack(self):
         e = self.env
-        on = lambda b: (lambda: e.body_pose(b)[0][:2])
-        yaw_of = lambda b: (lambda: self._grasp_yaw(e.body_pose(b)[1]))
-        return (self._pick("block_green") + self._place(on("block_red"), 0.065, yaw_of("block_red"))
-                + self._pick("block_blue") + self._place(on("block_green"), 0.105, yaw_of("block_green")))
+        w = 2 * BLOCK_HALF
+
+        def on(lower, height):
+            return lambda: (np.r_[e.body_pose(lower)[0][:2], height],
+                            self._grasp_yaw(e.body_pose(lower)[1]))
+        return (self._pick("block_green", w, BLOCK_HALF) + self._place(on("block_red", 3 * BLOCK_HALF + 0.004), w)
+                + self._pick("block_blue", w, BLOCK_HALF) + self._place(on("block_green", 5 * BLOCK_HALF + 0.004), w))
 
     def _plan_drawer(self):
         e = self.env
         yaw = self._grasp_yaw(0.0, math.pi)  # close the fingers along x, across the bar
+        handle = lambda: e.data.geom_xpos[e.model.geom("handle").id].copy()
+        pulled = {}
 
-        def handle():
-            g = e.model.geom("handle").id
-            return e.data.geom_xpos[g].copy()
-
-        return [(lambda: (handle() + [0, 0, 0.08], yaw), -0.1, 0.01, 0),
-                (lambda: (handle() + [0, 0, 0.0], yaw), -0.1, 0.003, 2),
-                (lambda: (handle(), yaw), 1, 0.003, 4),
-                (lambda: (handle() + [-0.13, 0, 0], yaw), 1, 0.01, 1),
-                (lambda: (e._target_pos + [0, 0, 0.0], yaw), -1, 0.01, 3)]
+        def out():  # 13 cm toward the robot from where the handle was grasped
+            pulled.setdefault("xy", handle()[:2] + [-0.13, 0])
+            return np.r_[pulled["xy"], handle()[2]], yaw
+        # Half-open on the way down: fully open, a finger would land on the cabinet's top.
+        return [self._move(lambda: (handle(), yaw), -0.1), self._grip(1, lambda: self._opening() < 0.02),
+                self._move(out, 1, lift=0.0)]
 
     def _plan_insert(self):
         e = self.env
         hole = lambda: e.model.body_pos[e.model.body("fixture").id][:2].copy()
-        # The peg turns with the gripper: align its faces to the hole's (yaw 0, period 90 deg).
-        peg_in_hand = {}
+        grip_z, in_hand = 0.066, {}
 
-        def aligned_yaw():
-            if "offset" not in peg_in_hand:
-                peg_in_hand["offset"] = _wrap(e.body_pose("peg")[1] - e._tcp_yaw(), math.pi / 2)
-            return _wrap(-peg_in_hand["offset"] - 0.0, math.pi / 2) + 0.0
-
-        def over_hole(z):
-            # Correct for the peg's offset in the hand, measured live.
-            def fn():
-                peg, _ = e.body_pose("peg")
-                tcp = e.data.site_xpos[e._tcp]
-                return np.r_[hole() + (tcp[:2] - peg[:2]), z], aligned_yaw()
-            return fn
-
-        return self._pick("peg", half_height=0.04, grip_z=0.066) + [
-            (over_hole(0.14), 1, 0.004, 3), (over_hole(0.11), 1, 0.002, 3),
-            (over_hole(0.085), 1, 0.002, 1), (over_hole(0.066), 1, 0.003, 2),
-            (lambda: (e._target_pos.copy(), e._target_yaw), -1, 0.003, 3),
-            (lambda: (e._target_pos + [0, 0, 0.08], e._target_yaw), -1, 0.01, 0)]
+        def over_hole():
+            # The peg turns with the gripper: align its faces to the hole's (yaw 0, period
+            # 90 deg), and aim the peg, not the TCP, at the hole (offset measured live).
+            peg, peg_yaw = e.body_pose("peg")
+            in_hand.setdefault("yaw", _wrap(peg_yaw - e._tcp_yaw(), math.pi / 2))
+            tcp = e.data.site_xpos[e._tcp]
+            return np.r_[hole() + (tcp[:2] - peg[:2]), grip_z + 0.004], _wrap(-in_hand["yaw"], math.pi / 2)
+        # A steep funnel: the peg enters the 38 mm hole only once within 3 mm of its axis.
+        return self._pick("peg", 0.03, grip_z) + self._place(over_hole, 0.03, lift=0.10, slope=6.0, tol=0.003)
 
     def act(self):
         e = self.env
-        if self.stage >= len(self.plan):
-            return np.zeros(ACTION_DIM, np.float32) + np.r_[0, 0, 0, 0, -1].astype(np.float32)
-        goal_fn, grip, tol, hold = self.plan[self.stage]
-        pos, yaw = goal_fn()
-        pos = np.clip(pos, WORKSPACE_LO, WORKSPACE_HI)
-        dpos, dyaw = pos - e._target_pos, _wrap(yaw - e._target_yaw)
-        a = np.r_[np.clip(dpos / MAX_DPOS, -1, 1), np.clip(dyaw / MAX_DYAW, -1, 1), grip]
-        reached = np.linalg.norm(dpos) < tol and abs(dyaw) < 0.03
-        if reached and abs(e._gripper_cmd - grip) < 1e-6:
-            self.hold += 1
-            if self.hold > hold:
-                self.stage, self.hold = self.stage + 1, 0
+        a = np.zeros(ACTION_DIM)
+        while self.stage < len(self.plan):
+            phase = self.plan[self.stage]
+            if phase[0] == "grip":
+                _, grip, done = phase
+                if done() and abs(e._gripper_cmd - grip) < 1e-6:
+                    self.stage += 1
+                    continue
+                a[4] = grip
+                break
+            _, goal_fn, grip, lift, slope, tol = phase
+            pos, yaw = goal_fn()
+            dyaw = _wrap(yaw - e._target_yaw)
+            err_xy = np.linalg.norm(pos[:2] - e._target_pos[:2]) + self.YAW_WEIGHT * abs(dyaw)
+            goal = np.clip(np.r_[pos[:2], pos[2] + min(lift, slope * max(0.0, err_xy - tol / 2))],
+                           WORKSPACE_LO, WORKSPACE_HI)
+            dpos = goal - e._target_pos
+            if np.linalg.norm(pos - e._target_pos) < tol and abs(dyaw) < 0.03 and abs(e._gripper_cmd - grip) < 1e-6:
+                self.stage += 1
+                continue
+            a = np.r_[np.clip(dpos / MAX_DPOS, -1, 1), np.clip(dyaw / MAX_DYAW, -1, 1), grip]
+            break
+        else:  # plan finished: hold still, open
+            a[4] = -1
         if self.noise > 0:
             a[:4] += self.rng.normal(0, self.noise, 4)
         return np.clip(a, -1, 1).astype(np.float32)
@@ -916,7 +957,7 @@ def collect_demos(out_dir="data/robot", episodes_per_task=50, tasks=TASKS, seed=
         "episodes_per_task": episodes_per_task, "seeds": kept_seeds, "action_noise": noise,
         "features": {"observation.images.base": "uint8 (T,H,W,3)", "observation.images.wrist": "uint8 (T,H,W,3)",
                      "observation.masks.base": "bool (T,H,W)", "observation.masks.wrist": "bool (T,H,W)",
-                     "observation.state": "float32 (T,12): tcp xyz, yaw, gripper opening, joints 1-7",
+                     "observation.state": f"float32 (T,{STATE_DIM}): tcp xyz, yaw, gripper opening, joints 1-7, target xyz, target yaw, gripper command",
                      "action": "float32 (T,5): dx, dy, dz, dyaw, gripper in [-1,1]"},
         "stats": stats})
     return n
@@ -1176,7 +1217,7 @@ def main(argv=None):
     p.add_argument("--check", action="store_true", help="run every task's expert and report success")
     p.add_argument("--collect", action="store_true", help="collect robot demos (and ego videos)")
     p.add_argument("--episodes", type=int, default=20, help="--check: episodes per task")
-    p.add_argument("--episodes-per-task", type=int, default=50, help="--collect: demos per task")
+    p.add_argument("--episodes-per-task", type=int, default=100, help="--collect: demos per task")
     p.add_argument("--ego-episodes", type=int, default=120, help="--collect: egocentric clips")
     p.add_argument("--seed", type=int, default=EVAL_SEED_OFFSET, help="first seed")
     p.add_argument("--tasks", default=",".join(TASKS), help="comma-separated task names")

@@ -62,7 +62,7 @@ def test_ik_tracks_targets_within_joint_limits():
         env.step(np.array([1.0, 0.5, -1.0, 0.5, 1.0]))
     for _ in range(5):  # the servos trail a moving target by about one step; let them settle
         env.step(np.array([0, 0, 0, 0, 1.0]))
-    q = env.state()[5:]
+    q = env.state()[5:12]
     assert np.all(q >= xarm_env.JOINT_RANGES[:, 0] - 1e-6) and np.all(q <= xarm_env.JOINT_RANGES[:, 1] + 1e-6)
     assert np.linalg.norm(env.state()[:3] - env._target_pos) < 0.005
 
@@ -78,18 +78,18 @@ def test_success_cannot_be_fooled_by_lifting():
     env = xarm_env.make_env("pick_place")
     env.reset(seed=3)
     expert = xarm_env.Expert(env)
-    # Run the expert only up to and including the lift (4 waypoints of the pick).
+    # Run the expert only up to and including the lift (the pick's 3 phases).
     for _ in range(80):
-        if expert.stage >= 4:
+        if expert.stage >= 3:
             break
         env.step(expert.act())
-    assert expert.stage >= 4
+    assert expert.stage >= 3
     p, _ = env.body_pose(f"block_{env.target_color}")
     assert p[2] > 0.06 and not env.is_success()
     # Holding it over the plate at placing height does not count either.
     plate = env.model.body_pos[env.model.body("plate").id][:2]
     for _ in range(30):
-        d = np.r_[plate, 0.034] - env._target_pos
+        d = np.r_[plate, xarm_env.PLATE_TOP + xarm_env.BLOCK_HALF + 0.004] - env._target_pos
         env.step(np.r_[np.clip(d / xarm_env.MAX_DPOS, -1, 1), 0, 1])
     assert not env.is_success()
 
@@ -179,7 +179,7 @@ def test_demo_files_and_corruption(tiny_data, tmp_path):
             "episode_index", "frame_index", "timestamp", "task"}
     assert keys <= set(eps[0]) and bool(eps[0]["success"])
     T = len(eps[0]["action"])
-    assert eps[0]["observation.images.base"].shape == (T, 64, 64, 3) and eps[0]["observation.state"].shape == (T, 12)
+    assert eps[0]["observation.images.base"].shape == (T, 64, 64, 3) and eps[0]["observation.state"].shape == (T, xarm_env.STATE_DIM)
     assert "mean" in info["stats"]["action"]
     bad = tmp_path / "episode_000000.npz"
     bad.write_bytes(open(tiny_data / "robot" / "episode_000000.npz", "rb").read()[:500])

@@ -23,7 +23,7 @@ def model(mode, **kw):
 def inputs(B=2, seed=0):
     g = torch.Generator().manual_seed(seed)
     images = {"base": torch.rand(B, 3, 64, 64, generator=g), "wrist": torch.rand(B, 3, 64, 64, generator=g)}
-    return images, wam.WorldActionModel.words(model("fast"), ["open the drawer"] * B), torch.randn(B, 12, generator=g)
+    return images, wam.WorldActionModel.words(model("fast"), ["open the drawer"] * B), torch.randn(B, 17, generator=g)
 
 
 def test_attention_mask_rules_in_every_mode():
@@ -102,7 +102,7 @@ def test_cached_equals_uncached():
 def test_predict_action_chunk_api_and_hooks():
     m = model("lawa")
     obs = {"base": np.zeros((64, 64, 3), np.uint8), "wrist": np.zeros((64, 64, 3), np.uint8),
-           "state": np.zeros(12, np.float32)}
+           "state": np.zeros(17, np.float32)}
     a, out = m.predict_action_chunk(obs, "open the drawer", return_all=True, generator=torch.Generator().manual_seed(0))
     assert a.shape == (1, 8, 5) and np.all(np.abs(a) <= 1) and out["latent"].shape == (1, 4, 4, 32)
     g = torch.Generator().manual_seed(0)

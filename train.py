@@ -46,7 +46,7 @@ class TrainConfig:
     resume: bool = True             # continue from <out>/ckpt.pt when it exists
     data: str = "data"              # data root: <data>/robot, <data>/ego
     video_dirs: str = ""            # extra real-video folders (comma-separated) for the tokenizer
-    episodes_per_task: int = 100    # demos collected per task when data/robot is missing
+    episodes_per_task: int = 200    # demos collected per task when data/robot is missing
     ego_episodes: int = 80          # egocentric clips generated when data/ego is missing
     no_ego: bool = False            # robot video only (egocentric-pre-training ablation, Table 3)
     ego_fraction: float = 1.0       # fraction of the ego clips used (Figure 6)
@@ -59,6 +59,8 @@ class TrainConfig:
     no_video_pretrain: bool = False  # start the policy's video expert from scratch
     tau_shift: float = wam.WAMConfig.tau_shift_action  # flow-time shift of the latent and action branches (1 = uniform tau)
     lambda_video: float = wam.WAMConfig.lambda_video  # Eq. (4) weight of the video loss (0: the plain-policy yardstick)
+    action_regression: bool = False  # yardstick: regress the action chunk (MSE) instead of flow matching
+    proprio: bool = False           # the policy also sees the robot state (off: images and language only)
     log_every: int = 25             # steps between metrics.jsonl rows
     ckpt_every: int = 200           # steps between checkpoints
     ema: float = 0.995              # EMA decay of the policy weights used for evaluation
@@ -87,7 +89,8 @@ def model_configs(cfg, vocab):
     t = tok.TokenizerConfig(aux=cfg.aux, aux_grad=cfg.aux_grad, encoder=cfg.encoder, dinov2_dir=cfg.dinov2_dir,
                             perceptual=cfg.perceptual)
     w = wam.WAMConfig(mode=cfg.mode, vocab=vocab, state_dim=xarm_env.STATE_DIM,
-                      tau_shift_latent=cfg.tau_shift, tau_shift_action=cfg.tau_shift, lambda_video=cfg.lambda_video)
+                      tau_shift_latent=cfg.tau_shift, tau_shift_action=cfg.tau_shift, lambda_video=cfg.lambda_video,
+                      action_regression=cfg.action_regression, use_proprio=cfg.proprio)
     if cfg.preset == "tiny":
         t = dataclasses.replace(t, dim=32, heads=2, decoder_layers=1, mask_dim=32)
         w = dataclasses.replace(w, dim=32, heads=2, layers=1, denoise_steps=2)

@@ -65,6 +65,8 @@ class WAMConfig:
     heads: int = 4                  # heads of the joint attention
     layers: int = 4                 # joint layers (each expert has a block per layer)
     state_dim: int = 17             # proprioception (measured and commanded pose, gripper, joints)
+    use_proprio: bool = False       # the state enters as a token and adaLN context (the paper: "when available");
+                                    # off by default: with it, policies copied their own motion from it (README)
     action_dim: int = 5             # dx, dy, dz, dyaw, gripper
     tau_shift_video: float = 5.0    # flow-time shift s for the video branch (Fast-WAM uses 5)
     tau_shift_latent: float = 10.0  # ... latent branch: mostly near noise, where o_t must be read (README)
@@ -73,6 +75,7 @@ class WAMConfig:
     lambda_latent: float = 1.0
     lambda_action: float = 1.0
     denoise_steps: int = 10         # Euler steps at inference
+    action_regression: bool = False  # diagnostic yardstick, not the paper: actions by plain MSE regression (tau = 1, eps = 0)
     vocab: list = field(default_factory=list)  # instruction words; 0 = <null>, 1 = <unk>
 
     @property
@@ -280,7 +283,7 @@ class WorldActionModel(nn.Module):
             if images.get(cam) is None:
                 continue
             toks.append(self.video_obs_stem[cam](images[cam], lang) + self.video_spatial_pos + self.video_frame_emb[i])
-        if state is None:
+        if state is None or not self.cfg.use_proprio:
             prop = self.null_proprio.expand(words.shape[0], -1)
         else:
             prop = self.proprio_in((state - self.state_mean) / self.state_std)
@@ -377,6 +380,8 @@ class WorldActionModel(nn.Module):
             y = targets[b]
             eps = torch.randn_like(y)
             tau = shifted_tau(torch.rand(B, device=y.device), shifts[b])
+            if b == "action" and cfg.action_regression:  # v = -y from a blank input: MSE regression
+                eps, tau = torch.zeros_like(y), torch.ones_like(tau)
             t = tau.view(B, *([1] * (y.ndim - 1)))
             segments.append((b, self.branch_tokens(b, (1 - t) * y + t * eps)))         # y_tau = (1-tau) y + tau eps
             taus[b], noise[b] = tau, eps
@@ -414,6 +419,8 @@ class WorldActionModel(nn.Module):
                   "action": (B, cfg.horizon, cfg.action_dim)}
         branches = INFER_BRANCHES[cfg.mode]
         y = {b: torch.randn(shapes[b], generator=generator, device=dev) for b in branches}
+        if cfg.action_regression:  # one step from the blank input gives the regressed chunk
+            y["action"], steps = torch.zeros(shapes["action"], device=dev), 1
         weights = None
         for i in range(steps):
             tau = 1.0 - i / steps

@@ -1217,7 +1217,7 @@ def main(argv=None):
     p.add_argument("--check", action="store_true", help="run every task's expert and report success")
     p.add_argument("--collect", action="store_true", help="collect robot demos (and ego videos)")
     p.add_argument("--episodes", type=int, default=20, help="--check: episodes per task")
-    p.add_argument("--episodes-per-task", type=int, default=100, help="--collect: demos per task")
+    p.add_argument("--episodes-per-task", type=int, default=200, help="--collect: demos per task")
     p.add_argument("--ego-episodes", type=int, default=120, help="--collect: egocentric clips")
     p.add_argument("--seed", type=int, default=EVAL_SEED_OFFSET, help="first seed")
     p.add_argument("--tasks", default=",".join(TASKS), help="comma-separated task names")

@@ -237,3 +237,33 @@ def test_check_command_json():
     p = run_script("xarm_env.py", "--check", "--episodes", "1", "--tasks", "drawer", "--json")
     out = json.loads(p.stdout.strip().splitlines()[-1])
     assert out["success"] == {"drawer": 1.0} and out["step_ms"] > 0
+
+
+def test_state_carries_the_commanded_pose():
+    env = xarm_env.make_env("pick_place")
+    obs, _ = env.reset(seed=0)
+    assert obs["state"].shape == (xarm_env.STATE_DIM,)
+    obs, *_ = env.step(np.array([0.5, -0.5, 0.2, 0.3, 1.0], np.float32))
+    assert np.allclose(obs["state"][12:15], env._target_pos, atol=1e-6)
+    assert np.isclose(obs["state"][15], env._target_yaw, atol=1e-6) and obs["state"][16] == 1.0
+
+
+@pytest.mark.parametrize("task", xarm_env.TASKS)
+def test_expert_pauses_only_while_the_gripper_moves(task):
+    """Designed for imitation: a step without translation belongs to a grip phase,
+    and each grip phase ends within 3 steps, on the gripper opening."""
+    env = xarm_env.make_env(task)
+    env.reset(seed=xarm_env.EVAL_SEED_OFFSET + 7)
+    expert = xarm_env.Expert(env)
+    still = 0
+    for _ in range(env.max_steps):
+        a = expert.act()
+        if np.linalg.norm(a[:4]) < 1e-9:
+            assert expert.stage < len(expert.plan) and expert.plan[expert.stage][0] == "grip"
+            still += 1
+        *_, info = env.step(a)
+        if info["is_success"]:
+            break
+    assert info["is_success"]
+    n_grip = sum(p[0] == "grip" for p in expert.plan)
+    assert 0 < still <= 3 * n_grip, (still, n_grip)

@@ -182,3 +182,47 @@ def test_frozen_encoder_roundtrip():
     assert z.shape == (2, 3, 16, 192)
     pooled = torch.nn.functional.avg_pool2d(f.flatten(0, 1), 2).view(2, 3, 3, 32, 32)
     assert torch.allclose(wam.decode_frames(z, cfg), pooled, atol=1e-6)
+
+
+def test_instruction_modulates_the_stem_and_starts_as_identity():
+    """FiLM: the named colour changes the image tokens themselves, not only the
+    language token; a freshly built model's stem ignores the instruction."""
+    images, _, state = inputs()
+    red = ["put the red block on the plate"] * 2
+    blue = ["put the blue block on the plate"] * 2
+    m = model("fast")
+    n_img = 2 * m.cfg.frame_tokens
+    tok = lambda mm, s: mm.observation_tokens(images, mm.words(s), state)[0][:, :n_img]
+    with torch.no_grad():
+        assert not torch.allclose(tok(m, red), tok(m, blue), atol=1e-4)
+        fresh = wam.WorldActionModel(m.cfg).eval()
+        assert torch.equal(tok(fresh, red), tok(fresh, blue))
+
+
+def test_action_regression_yardstick_is_deterministic_and_fits():
+    """--action-regression: one step from a blank input, so the noise does not matter;
+    its loss is the MSE of the chunk (zero when the output equals the target)."""
+    m = model("fast", action_regression=True)
+    images, words, state = inputs()
+    a = m.sample(images, words, state, generator=torch.Generator().manual_seed(1))["action"]
+    b = m.sample(images, words, state, generator=torch.Generator().manual_seed(2))["action"]
+    assert torch.equal(a, b)
+    batch = {"base": images["base"], "wrist": images["wrist"], "words": words, "state": state,
+             "action": a, "action_valid": torch.ones(2, m.cfg.horizon, dtype=torch.bool)}
+    torch.manual_seed(0)
+    _, logs = m(batch)
+    assert logs["loss_action"] < 1e-8
+    batch["action"] = a + 0.5
+    _, logs = m(batch)
+    assert abs(logs["loss_action"] - 0.25) < 1e-5
+
+
+def test_no_proprio_policy_ignores_the_state():
+    m = model("fast")  # the default: no proprioception
+    images, words, state = inputs()
+    g = lambda: torch.Generator().manual_seed(3)
+    a = m.sample(images, words, state, generator=g())["action"]
+    assert torch.equal(a, m.sample(images, words, state + 5.0, generator=g())["action"])
+    with_state = model("fast", use_proprio=True)
+    assert not torch.equal(with_state.sample(images, words, state, generator=g())["action"],
+                           with_state.sample(images, words, state + 5.0, generator=g())["action"])

@@ -66,7 +66,7 @@ class WAMConfig:
     layers: int = 4                 # joint layers (each expert has a block per layer)
     state_dim: int = 17             # proprioception (measured and commanded pose, gripper, joints)
     use_proprio: bool = False       # the state enters as a token and adaLN context (the paper: "when available");
-                                    # off by default: with it, policies copied their own motion from it (README)
+                                    # off by default: with it, policies continued the motion read from it and memorised layouts
     action_dim: int = 5             # dx, dy, dz, dyaw, gripper
     tau_shift_video: float = 5.0    # flow-time shift s for the video branch (Fast-WAM uses 5)
     tau_shift_latent: float = 10.0  # ... latent branch: mostly near noise, where o_t must be read (README)
@@ -272,7 +272,7 @@ class WorldActionModel(nn.Module):
 
     def observation_tokens(self, images, words, state):
         """images {camera: (B, 3, H, W) in [0,1]} (base required, wrist optional);
-        words (B, W) ids; state (B, 12) or None. Returns obs tokens (B, S_obs, D)
+        words (B, W) ids; state (B, 17) or None. Returns obs tokens (B, S_obs, D)
         and the context vector (B, D) that every expert's adaLN also receives."""
         emb = self.word_emb(words)                                                     # (B, W, D)
         present = (words > 0).float().unsqueeze(-1)
@@ -355,7 +355,7 @@ class WorldActionModel(nn.Module):
     # ------------------------------------------------------------------ training
     def forward(self, batch):
         """Flow-matching loss, Eq. (3)-(4). batch: base, wrist (B,3,H,W) in [0,1];
-        words (B,W); state (B,12); future (B,F,3,H,W) base-camera frames; action
+        words (B,W); state (B,17); future (B,F,3,H,W) base-camera frames; action
         (B,H,A); latent (B,F,L,d_q) (lawa); *_valid masks for padded targets.
         Missing targets (e.g. no actions in video pre-training) skip that branch."""
         cfg = self.cfg
@@ -449,7 +449,7 @@ class WorldActionModel(nn.Module):
 
     def preprocess(self, obs, instruction):
         """Env observation(s) -> model inputs. obs: dict with base, wrist uint8
-        (H,W,3) or (B,H,W,3) and state (12,) or (B,12)."""
+        (H,W,3) or (B,H,W,3) and state (17,) or (B,17)."""
         dev = self.state_mean.device
         img = {}
         for cam in ("base", "wrist"):

@@ -12,14 +12,15 @@ What is here, top to bottom:
   * `XArmEnv`, a gymnasium env (10 Hz delta end-effector control solved by
     damped-least-squares IK; base + wrist cameras; manipulator masks from the
     segmentation renderer, the simulator's stand-in for SAM 2);
-  * privileged-state scripted experts and demo collection (LeRobot key names);
+  * privileged-state scripted experts written to be imitated (funnel moves, pauses
+    only on the gripper), and demo collection (LeRobot key names);
   * the "egocentric" stand-in: a floating human-like hand filmed by a moving
     head camera at 30 fps, stored without actions (Method, "Action-free
     Egocentric Pre-training"), plus a reader for folders of real videos;
   * perturbations, the LIBERO-Plus analog (Table 2).
 
 Run `python xarm_env.py --check --episodes 20` to test every expert and
-`python xarm_env.py --collect --episodes-per-task 50` to write demos.
+`python xarm_env.py --collect --episodes-per-task 200` to write demos.
 """
 import argparse
 import glob
@@ -31,7 +32,7 @@ import sys
 import time
 from dataclasses import dataclass
 
-os.environ.setdefault("MUJOCO_GL", "egl")  # headless software rendering (NOTES.md)
+os.environ.setdefault("MUJOCO_GL", "egl")  # headless software rendering: no display, no OSMesa here
 
 import gymnasium as gym
 import mujoco
@@ -359,7 +360,7 @@ class XArmEnv(gym.Env):
     action: [dx, dy, dz, dyaw, gripper] in [-1, 1]; translations scale to
     MAX_DPOS m, yaw to MAX_DYAW rad per step; gripper is absolute (-1 open,
     +1 closed). Observation: dict with `base` and `wrist` uint8 images,
-    `state` (tcp xyz, yaw, gripper opening in m, 7 joints) and `instruction`.
+    `state` (tcp xyz, yaw, gripper opening in m, 7 joints, commanded xyz, yaw and gripper) and `instruction`.
     """
     metadata = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}
 

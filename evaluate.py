@@ -298,7 +298,7 @@ def latency(runs, n=30):
     env = xarm_env.make_env("pick_place")
     obs, _ = env.reset(seed=xarm_env.EVAL_SEED_OFFSET)
     env.close()
-    vocab = xarm_env.instruction_vocabulary()
+    vocab = train.instruction_vocabulary()
     fns, source = {}, {}
     for mode in wam.MODES:
         path = os.path.join(runs, mode, "ckpt.pt")
@@ -406,7 +406,7 @@ def tokenizer_metrics(path, data="data", batches=8):
     model = train.load_tokenizer(path)
     state = train.load_checkpoint(path)
     trained = json.loads(state.get("sources", "{}"))
-    sources = tok.load_sources(os.path.join(data, "robot"), os.path.join(data, "ego"), split="val",
+    sources = train.load_sources(os.path.join(data, "robot"), os.path.join(data, "ego"), split="val",
                                use_ego="ego" in trained)
     for s in sources:  # the strides and weights the tokenizer was trained with
         if s.name in trained:

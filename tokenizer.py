@@ -591,34 +591,6 @@ class ClipSampler:
                 "source": torch.tensor(src)}
 
 
-def load_sources(robot_dir="data/robot", ego_dir="data/ego", video_dirs=(), split="train", val_fraction=0.1,
-                 ego_fraction=1.0, use_ego=True, camera="base"):
-    """Robot base-camera video (with manipulator masks), egocentric clips (hand masks)
-    and real-video folders as sources; the last `val_fraction` of each is held out."""
-    import xarm_env
-    sources = []
-
-    def split_eps(items):
-        n_val = max(1, int(round(len(items) * val_fraction))) if len(items) > 1 else 0
-        return items[:len(items) - n_val] if split == "train" else items[len(items) - n_val:]
-
-    robot = xarm_env.load_dataset(robot_dir)
-    robot = split_eps(robot)
-    sources.append(Source("robot", [e[f"observation.images.{camera}"] for e in robot],
-                          [e[f"observation.masks.{camera}"] for e in robot], is_robot=True))
-    if use_ego and ego_dir and ego_fraction > 0:
-        ego = split_eps(xarm_env.load_dataset(ego_dir))
-        ego = ego[:max(1, int(round(len(ego) * ego_fraction)))]
-        sources.append(Source("ego", [e["observation.images.ego"] for e in ego],
-                              [e["observation.masks.ego"] for e in ego]))
-    for d in video_dirs:
-        vids = split_eps(xarm_env.load_video_folder(d))
-        masks = [m for _, m in vids]
-        sources.append(Source(os.path.basename(os.path.normpath(d)), [f for f, _ in vids],
-                              masks if all(m is not None for m in masks) else None))
-    return [s for s in sources if s.episodes]
-
-
 # ----------------------------------------------------------------------------
 # Held-out evaluation (evaluate.py --tokenizer)
 # ----------------------------------------------------------------------------

@@ -84,6 +84,11 @@ def resolved(cfg, steps):
     return asdict(dataclasses.replace(cfg, steps=steps, lr=stage_lr(cfg)))
 
 
+def instruction_vocabulary():
+    """The policy's language vocabulary: the words of every training instruction."""
+    return wam.build_vocabulary(xarm_env.training_instructions())
+
+
 def model_configs(cfg, vocab):
     """Tokenizer and WAM configs for the preset."""
     t = tok.TokenizerConfig(aux=cfg.aux, aux_grad=cfg.aux_grad, encoder=cfg.encoder, dinov2_dir=cfg.dinov2_dir,
@@ -352,10 +357,37 @@ def ensure_data(cfg):
     return robot, ego
 
 
+def load_sources(robot_dir="data/robot", ego_dir="data/ego", video_dirs=(), split="train", val_fraction=0.1,
+                 ego_fraction=1.0, use_ego=True, camera="base"):
+    """Robot base-camera video (with manipulator masks), egocentric clips (hand masks)
+    and real-video folders as sources; the last `val_fraction` of each is held out."""
+    sources = []
+
+    def split_eps(items):
+        n_val = max(1, int(round(len(items) * val_fraction))) if len(items) > 1 else 0
+        return items[:len(items) - n_val] if split == "train" else items[len(items) - n_val:]
+
+    robot = xarm_env.load_dataset(robot_dir)
+    robot = split_eps(robot)
+    sources.append(tok.Source("robot", [e[f"observation.images.{camera}"] for e in robot],
+                          [e[f"observation.masks.{camera}"] for e in robot], is_robot=True))
+    if use_ego and ego_dir and ego_fraction > 0:
+        ego = split_eps(xarm_env.load_dataset(ego_dir))
+        ego = ego[:max(1, int(round(len(ego) * ego_fraction)))]
+        sources.append(tok.Source("ego", [e["observation.images.ego"] for e in ego],
+                              [e["observation.masks.ego"] for e in ego]))
+    for d in video_dirs:
+        vids = split_eps(xarm_env.load_video_folder(d))
+        masks = [m for _, m in vids]
+        sources.append(tok.Source(os.path.basename(os.path.normpath(d)), [f for f, _ in vids],
+                              masks if all(m is not None for m in masks) else None))
+    return [s for s in sources if s.episodes]
+
+
 def video_sources(cfg, clip_frames, robot_stride, split="train"):
     robot, ego = ensure_data(cfg)
     dirs = [d for d in cfg.video_dirs.split(",") if d]
-    sources = tok.load_sources(robot, ego, dirs, split=split, ego_fraction=cfg.ego_fraction, use_ego=not cfg.no_ego)
+    sources = load_sources(robot, ego, dirs, split=split, ego_fraction=cfg.ego_fraction, use_ego=not cfg.no_ego)
     return tok.align_and_weight(sources, robot_stride, cfg.robot_share)
 
 
@@ -456,7 +488,7 @@ def load_tokenizer(path):
 # Stage 1b: video-expert pre-training on action-free video
 # ----------------------------------------------------------------------------
 def train_video(cfg):
-    vocab = xarm_env.instruction_vocabulary()
+    vocab = instruction_vocabulary()
     tcfg, wcfg = model_configs(cfg, vocab)
     wcfg = dataclasses.replace(wcfg, mode="fast")  # only the video expert is trained here
     out = run_dir(cfg)
@@ -580,7 +612,7 @@ def latent_targets(tokenizer, episodes, wcfg, batch=256):
 
 
 def train_policy(cfg):
-    vocab = xarm_env.instruction_vocabulary()
+    vocab = instruction_vocabulary()
     tcfg, wcfg = model_configs(cfg, vocab)
     out = run_dir(cfg)
     steps = cfg.steps or DEFAULT_STEPS[cfg.preset]["policy"]

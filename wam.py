@@ -37,6 +37,16 @@ INFER_BRANCHES = {"fast": ("action",), "joint": ("video", "action"), "lawa": ("l
 EXPERT_OF = {"obs": "video", "video": "video", "latent": "latent", "action": "action"}
 
 
+def tokenize_instruction(text):
+    """The stand-in text encoder's tokeniser: lower-case words, punctuation dropped."""
+    return text.lower().replace(",", " ").replace(".", " ").replace(":", " ").split()
+
+
+def build_vocabulary(instructions):
+    """Sorted words of the training instructions: WAMConfig.vocab."""
+    return sorted({w for text in instructions for w in tokenize_instruction(text)})
+
+
 def attention_mask(groups, mode):
     """Bool [S, S]: True where the row token may attend to the column token.
     `groups` names each token's group (obs / video / latent / action)."""
@@ -264,8 +274,7 @@ class WorldActionModel(nn.Module):
     # ------------------------------------------------------------------ inputs
     def words(self, instructions):
         """Instructions (list of str or None) -> padded word ids (B, W); 0 pads."""
-        import xarm_env
-        ids = [[self._word_index.get(w, 1) for w in xarm_env.tokenize_instruction(s)] if s else []
+        ids = [[self._word_index.get(w, 1) for w in tokenize_instruction(s)] if s else []
                for s in instructions]
         W = max(1, max(len(i) for i in ids))
         return torch.tensor([i + [0] * (W - len(i)) for i in ids], dtype=torch.long)

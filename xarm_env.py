@@ -85,18 +85,10 @@ PARAPHRASES = {
 PERTURBATIONS = ("camera", "robot", "language", "light", "background", "noise", "layout")
 
 
-def instruction_vocabulary():
-    """Words of the training instructions, sorted: the policy's language vocabulary."""
-    words = set()
-    for task, templates in TEMPLATES.items():
-        for t in templates:
-            for color in COLORS:
-                words.update(tokenize_instruction(t.format(color=color)))
-    return sorted(words)
-
-
-def tokenize_instruction(text):
-    return text.lower().replace(",", " ").replace(".", " ").replace(":", " ").split()
+def training_instructions():
+    """Every instruction a demo can carry (the templates with each colour), sorted:
+    the text the policy's language vocabulary is built from."""
+    return sorted({t.format(color=c) for templates in TEMPLATES.values() for t in templates for c in COLORS})
 
 
 # ----------------------------------------------------------------------------
@@ -578,10 +570,14 @@ class XArmEnv(gym.Env):
         R = self.data.site_xmat[self._tcp].reshape(3, 3) @ self._R_home.T
         return math.atan2(R[1, 0], R[0, 0])
 
+    @property
+    def gripper_opening(self):
+        """Finger travel summed over both fingers (m): 0 closed, 2 x FINGER_STROKE open."""
+        return float(self.data.qpos[self._finger_qadr].sum())
+
     def state(self):
         d = self.data
-        opening = float(d.qpos[self._finger_qadr].sum())
-        return np.concatenate([d.site_xpos[self._tcp], [self._tcp_yaw(), opening], d.qpos[self._arm_qadr],
+        return np.concatenate([d.site_xpos[self._tcp], [self._tcp_yaw(), self.gripper_opening], d.qpos[self._arm_qadr],
                                self._target_pos, [self._target_yaw, self._gripper_cmd]]).astype(np.float32)
 
     def _render_camera(self, cam):
@@ -725,19 +721,16 @@ class Expert:
     def _grasp_yaw(self, obj_yaw, period=math.pi / 2):
         return _wrap(obj_yaw - self.env.closing_axis_angle, period)
 
-    def _opening(self):
-        return float(self.env.data.qpos[self.env._finger_qadr].sum())
-
     def _pick(self, body, width, grip_z):
         """Over the object, down the funnel, close until the fingers hold it, lift."""
         e = self.env
         at = lambda: (np.r_[e.body_pose(body)[0][:2], grip_z], self._grasp_yaw(e.body_pose(body)[1]))
-        return [self._move(at, -1), self._grip(1, lambda: self._opening() < width + 0.004),
+        return [self._move(at, -1), self._grip(1, lambda: self.env.gripper_opening < width + 0.004),
                 self._move(self._rise(0.06), 1, lift=0.0, tol=0.01)]  # straight up, clear of its neighbours
 
     def _place(self, goal, width, lift=0.10, slope=FUNNEL, tol=0.004):
         """Carry to `goal` (the TCP pose at release), open until the fingers clear it."""
-        return [self._move(goal, 1, lift, slope, tol), self._grip(-1, lambda: self._opening() > width + 0.012),
+        return [self._move(goal, 1, lift, slope, tol), self._grip(-1, lambda: self.env.gripper_opening > width + 0.012),
                 self._move(self._rise(0.06), -1, lift=0.0)]
 
     def _rise(self, dz):
@@ -776,7 +769,7 @@ class Expert:
             pulled.setdefault("xy", handle()[:2] + [-0.13, 0])
             return np.r_[pulled["xy"], handle()[2]], yaw
         # Half-open on the way down: fully open, a finger would land on the cabinet's top.
-        return [self._move(lambda: (handle(), yaw), -0.1), self._grip(1, lambda: self._opening() < 0.02),
+        return [self._move(lambda: (handle(), yaw), -0.1), self._grip(1, lambda: self.env.gripper_opening < 0.02),
                 self._move(out, 1, lift=0.0)]
 
     def _plan_insert(self):

@@ -7,6 +7,7 @@ import pytest
 import torch
 
 import tokenizer as tok
+import train
 
 
 def tiny_cfg(**kw):
@@ -147,7 +148,7 @@ def test_bad_input(tmp_path):
     with pytest.raises(ValueError, match="frames must be"):
         m.transitions(torch.rand(2, 5, 64, 64))
     with pytest.raises(FileNotFoundError, match="no episode"):
-        tok.load_sources(str(tmp_path), str(tmp_path))
+        train.load_sources(str(tmp_path), str(tmp_path))
     with pytest.raises(ValueError, match="no video sources"):
         tok.align_and_weight([])
     (tmp_path / "bad.mp4").write_bytes(b"\x00" * 100)

@@ -7,7 +7,7 @@ import torch
 import wam
 import xarm_env
 
-VOCAB = xarm_env.instruction_vocabulary()
+VOCAB = wam.build_vocabulary(xarm_env.training_instructions())
 
 
 def model(mode, **kw):
@@ -226,3 +226,14 @@ def test_no_proprio_policy_ignores_the_state():
     with_state = model("fast", use_proprio=True)
     assert not torch.equal(with_state.sample(images, words, state, generator=g())["action"],
                            with_state.sample(images, words, state + 5.0, generator=g())["action"])
+
+
+def test_model_files_stand_alone():
+    """wam.py and tokenizer.py load without the simulator or the training code."""
+    import subprocess
+    import sys
+    code = ("import sys, wam, tokenizer; "
+            "bad = {'xarm_env', 'mujoco', 'gymnasium', 'train', 'evaluate'} & set(sys.modules); "
+            "assert not bad, bad")
+    subprocess.run([sys.executable, "-c", code], check=True)
+    assert wam.build_vocabulary(["Open the drawer.", "open, the: DRAWER"]) == ["drawer", "open", "the"]

@@ -63,7 +63,7 @@ JOINT_RANGES = np.array([
     [-6.28319, 6.28319], [-1.69297, 3.14159], [-6.28319, 6.28319]])
 
 TASKS = ("pick_place", "stack", "drawer", "insert")
-MAX_STEPS = {"pick_place": 60, "stack": 120, "drawer": 50, "insert": 100}  # about 1.5x the expert's longest
+MAX_STEPS = {"pick_place": 60, "stack": 60, "drawer": 50, "insert": 100}  # about 1.5x the expert's longest
 PICK_PLACE_BLOCKS = 2  # the named block and one distractor, colours drawn from COLORS
 COLORS = {"red": (0.85, 0.15, 0.12), "green": (0.15, 0.7, 0.2),
           "blue": (0.15, 0.3, 0.85), "yellow": (0.9, 0.8, 0.1)}
@@ -72,13 +72,13 @@ COLORS = {"red": (0.85, 0.15, 0.12), "green": (0.15, 0.7, 0.2),
 # language perturbation draws from them (zero-shot, as LIBERO-Plus).
 TEMPLATES = {
     "pick_place": ["put the {color} block on the plate"],
-    "stack": ["stack the green block on the red block, then the blue block on the green block"],
+    "stack": ["stack the green block on the red block"],
     "drawer": ["open the drawer"],
     "insert": ["insert the peg into the hole"],
 }
 PARAPHRASES = {
     "pick_place": ["place the {color} cube onto the dish", "move the {color} cube to the dish"],
-    "stack": ["build a tower: red at the bottom, green in the middle, blue on top"],
+    "stack": ["put the green cube on top of the red cube"],
     "drawer": ["pull the drawer out", "slide the drawer open"],
     "insert": ["fit the square peg into the socket", "plug the peg into the slot"],
 }
@@ -149,6 +149,9 @@ BASE_CAM_TARGET = np.array([0.46, 0.0, 0.04])
 BASE_CAM_FOVY = 40
 BLOCK_HALF = 0.025  # half the edge of the 5 cm blocks (pick_place, stack)
 PLATE_TOP = 0.008
+PEG_HALF = 0.025   # half the height of the 5 cm peg (insert): short, so a brush does not tip it
+WALL_HALF = 0.01   # half the height of the insert fixture's walls
+OBJECT_YAW = math.pi / 8  # blocks and the peg start turned by up to +-22.5 deg
 
 
 def _robot_xml():
@@ -230,7 +233,7 @@ def _task_xml(task):
         return "".join(
             f'<body name="block_{c}" pos="0.4 {0.1 * i - 0.1} {h}"><freejoint/>'
             f'<geom name="block_{c}" {cube} rgba="{_fmt(COLORS[c])} 1"/></body>'
-            for i, c in enumerate(("red", "green", "blue")))
+            for i, c in enumerate(("red", "green")))
     if task == "drawer":
         # Cabinet opening faces -x (the robot); the drawer slides out along -x.
         wall = 'class="object" rgba="0.55 0.4 0.3 1"'
@@ -253,18 +256,19 @@ def _task_xml(task):
           </body>
         </body>"""
     if task == "insert":
-        # Square peg 30 mm, square hole 38 mm: 4 mm clearance per side.
+        # Square peg 30 mm, 5 cm tall; square hole 38 mm (4 mm clearance per side) in
+        # a 2 cm fixture, low enough that the fingers holding the peg pass over it.
         h, t = 0.019, 0.012
         wall = 'class="object" rgba="0.45 0.45 0.5 1"'
         return f"""
-        <body name="peg" pos="0.4 -0.1 0.04"><freejoint/>
-          <geom name="peg" type="box" size="0.015 0.015 0.04" mass="0.05" class="object" rgba="0.9 0.5 0.1 1"/>
+        <body name="peg" pos="0.4 -0.1 {PEG_HALF}"><freejoint/>
+          <geom name="peg" type="box" size="0.015 0.015 {PEG_HALF}" mass="0.1" class="object" rgba="0.9 0.5 0.1 1"/>
         </body>
         <body name="fixture" pos="0.5 0.1 0">
-          <geom {wall} type="box" size="{h + t:.4f} {t / 2:.4f} 0.015" pos="0 {h + t / 2:.4f} 0.015"/>
-          <geom {wall} type="box" size="{h + t:.4f} {t / 2:.4f} 0.015" pos="0 {-h - t / 2:.4f} 0.015"/>
-          <geom {wall} type="box" size="{t / 2:.4f} {h:.4f} 0.015" pos="{h + t / 2:.4f} 0 0.015"/>
-          <geom {wall} type="box" size="{t / 2:.4f} {h:.4f} 0.015" pos="{-h - t / 2:.4f} 0 0.015"/>
+          <geom {wall} type="box" size="{h + t:.4f} {t / 2:.4f} {WALL_HALF}" pos="0 {h + t / 2:.4f} {WALL_HALF}"/>
+          <geom {wall} type="box" size="{h + t:.4f} {t / 2:.4f} {WALL_HALF}" pos="0 {-h - t / 2:.4f} {WALL_HALF}"/>
+          <geom {wall} type="box" size="{t / 2:.4f} {h:.4f} {WALL_HALF}" pos="{h + t / 2:.4f} 0 {WALL_HALF}"/>
+          <geom {wall} type="box" size="{t / 2:.4f} {h:.4f} {WALL_HALF}" pos="{-h - t / 2:.4f} 0 {WALL_HALF}"/>
         </body>"""
     raise ValueError(f"unknown task {task!r}; choose from {TASKS}")
 
@@ -459,17 +463,17 @@ class XArmEnv(gym.Env):
             for c in colors:  # unused colours are parked off the table, out of view
                 set_free(f"block_{c}", (0.0, 1.5 + colors.index(c) * 0.1), BLOCK_HALF, 0.0)
             for c, p in zip(chosen, pts[:-1]):
-                set_free(f"block_{c}", p, BLOCK_HALF, rng.uniform(-math.pi / 4, math.pi / 4))
+                set_free(f"block_{c}", p, BLOCK_HALF, rng.uniform(-OBJECT_YAW, OBJECT_YAW))
             m.body_pos[m.body("plate").id][:2] = pts[-1]
         elif self.task == "stack":
-            for c, p in zip(("red", "green", "blue"), sample(3, 0.11)):
-                set_free(f"block_{c}", p, BLOCK_HALF, rng.uniform(-math.pi / 4, math.pi / 4))
+            for c, p in zip(("red", "green"), sample(2, 0.11)):
+                set_free(f"block_{c}", p, BLOCK_HALF, rng.uniform(-OBJECT_YAW, OBJECT_YAW))
         elif self.task == "drawer":
             y = shift[1] + rng.uniform(-0.12, 0.12) * spread
             m.body_pos[m.body("cabinet").id][:2] = (0.62 + rng.uniform(-0.03, 0.03), y)
         elif self.task == "insert":
             pts = sample(2, 0.14)
-            set_free("peg", pts[0], 0.04, rng.uniform(-math.pi / 4, math.pi / 4))
+            set_free("peg", pts[0], PEG_HALF, rng.uniform(-OBJECT_YAW, OBJECT_YAW))
             m.body_pos[m.body("fixture").id][:2] = pts[1]
         mujoco.mj_forward(m, d)
 
@@ -655,16 +659,16 @@ class XArmEnv(gym.Env):
             return bool(np.linalg.norm(p[:2] - plate[:2]) < 0.05 and abs(p[2] - PLATE_TOP - BLOCK_HALF) < 0.008
                         and self._resting(b))
         if self.task == "stack":
-            (r, _), (g, _), (b, _) = (self.body_pose(f"block_{c}") for c in ("red", "green", "blue"))
-            ok = lambda lo, hi: np.linalg.norm(hi[:2] - lo[:2]) < 0.02 and abs(hi[2] - lo[2] - 2 * BLOCK_HALF) < 0.008
-            return bool(r[2] < BLOCK_HALF + 0.01 and ok(r, g) and ok(g, b) and self._resting("block_blue")
-                        and self._resting("block_green"))
+            # Green rests on red, its centre over red's top face (half a block: it stays up).
+            (r, _), (g, _) = (self.body_pose(f"block_{c}") for c in ("red", "green"))
+            return bool(r[2] < BLOCK_HALF + 0.01 and np.linalg.norm(g[:2] - r[:2]) < BLOCK_HALF
+                        and abs(g[2] - r[2] - 2 * BLOCK_HALF) < 0.008 and self._resting("block_green"))
         if self.task == "drawer":
             return bool(self.data.qpos[self.model.jnt_qposadr[self.model.joint("drawer").id]] > 0.10)
         if self.task == "insert":
             p, _ = self.body_pose("peg")
             hole = self.model.body_pos[self.model.body("fixture").id]
-            return bool(np.linalg.norm(p[:2] - hole[:2]) < 0.008 and p[2] - 0.04 < 0.012
+            return bool(np.linalg.norm(p[:2] - hole[:2]) < 0.008 and p[2] - PEG_HALF < 0.012
                         and not self._touching_fingers("peg"))
         return False
 
@@ -756,8 +760,7 @@ class Expert:
         def on(lower, height):
             return lambda: (np.r_[e.body_pose(lower)[0][:2], height],
                             self._grasp_yaw(e.body_pose(lower)[1]))
-        return (self._pick("block_green", w, BLOCK_HALF) + self._place(on("block_red", 3 * BLOCK_HALF + 0.004), w)
-                + self._pick("block_blue", w, BLOCK_HALF) + self._place(on("block_green", 5 * BLOCK_HALF + 0.004), w))
+        return self._pick("block_green", w, BLOCK_HALF) + self._place(on("block_red", 3 * BLOCK_HALF + 0.004), w)
 
     def _plan_drawer(self):
         e = self.env
@@ -775,7 +778,7 @@ class Expert:
     def _plan_insert(self):
         e = self.env
         hole = lambda: e.model.body_pos[e.model.body("fixture").id][:2].copy()
-        grip_z, in_hand = 0.066, {}
+        grip_z, in_hand = 2 * PEG_HALF - 0.01, {}  # the pads' lower ends clear the fixture when released
 
         def over_hole():
             # The peg turns with the gripper: align its faces to the hole's (yaw 0, period

@@ -123,28 +123,26 @@ def heading_agreement(models, task, seeds):
 
 
 def write_video(path, frames, fps=10, scale=4):
-    """mp4 (mp4v) that OpenCV reads back; written to a temp file, then renamed."""
+    """mp4 (mp4v) that OpenCV reads back, written atomically."""
     import cv2
     h, w = frames[0].shape[:2]
-    tmp = path[:-4] + ".tmp.mp4"
-    vw = cv2.VideoWriter(tmp, cv2.VideoWriter_fourcc(*"mp4v"), fps, (w * scale, h * scale))
-    for f in frames:
-        vw.write(cv2.resize(f, (w * scale, h * scale), interpolation=cv2.INTER_NEAREST)[..., ::-1])
-    vw.release()
-    os.replace(tmp, path)
+    with xarm_env.atomic_path(path) as tmp:
+        vw = cv2.VideoWriter(tmp, cv2.VideoWriter_fourcc(*"mp4v"), fps, (w * scale, h * scale))
+        for f in frames:
+            vw.write(cv2.resize(f, (w * scale, h * scale), interpolation=cv2.INTER_NEAREST)[..., ::-1])
+        vw.release()
 
 
 def write_stills(path, frames, n=6, scale=2):
     """A PNG strip of `n` evenly spaced frames (first and last included), for a README
-    or a quick look without a video player; written to a temp file, then renamed."""
+    or a quick look without a video player; written atomically."""
     import cv2
     pick = np.linspace(0, len(frames) - 1, min(n, len(frames))).round().astype(int)
     gap = np.full((frames[0].shape[0], 2, 3), 255, np.uint8)  # a white line between frames
     strip = np.concatenate([x for i in pick for x in (frames[i], gap)][:-1], 1)
     strip = cv2.resize(strip, (strip.shape[1] * scale, strip.shape[0] * scale), interpolation=cv2.INTER_NEAREST)
-    tmp = path[:-4] + ".tmp.png"
-    cv2.imwrite(tmp, strip[..., ::-1])
-    os.replace(tmp, path)
+    with xarm_env.atomic_path(path) as tmp:
+        cv2.imwrite(tmp, strip[..., ::-1])
 
 
 def find_policies(runs, modes):
@@ -392,8 +390,8 @@ def imagine(models, runs, out_dir, tasks, seed):
         img = np.concatenate(tiles, 0)
         img = cv2.resize(img, (img.shape[1] * 3, img.shape[0] * 3), interpolation=cv2.INTER_NEAREST)
         path = os.path.join(out_dir, "attention.png")
-        cv2.imwrite(path[:-4] + ".tmp.png", img[..., ::-1])
-        os.replace(path[:-4] + ".tmp.png", path)
+        with xarm_env.atomic_path(path) as tmp:
+            cv2.imwrite(tmp, img[..., ::-1])
         written.append(path)
     return written
 

@@ -371,14 +371,18 @@ def mask_loss(logits, pred_iou, target):
     return bce + dice + (pred_iou - iou) ** 2
 
 
+def dense_flow(a, b):
+    """Farneback optical flow between two uint8 RGB frames (H, W, 3) -> (H, W, 2) pixels;
+    one parameter set (2 levels, 9 px window) for 64x64 frames, used everywhere."""
+    import cv2
+    gray = lambda x: cv2.cvtColor(x, cv2.COLOR_RGB2GRAY)
+    return cv2.calcOpticalFlowFarneback(gray(a), gray(b), None, 0.5, 2, 9, 3, 5, 1.1, 0)
+
+
 def farneback_flow(prev, nxt):
     """Optical-flow targets for the Flow ablation: (B, 2, H, W) in pixels / 4."""
-    import cv2
-    out = []
-    for a, b in zip(prev, nxt):
-        ga = cv2.cvtColor((a.permute(1, 2, 0).cpu().numpy() * 255).astype(np.uint8), cv2.COLOR_RGB2GRAY)
-        gb = cv2.cvtColor((b.permute(1, 2, 0).cpu().numpy() * 255).astype(np.uint8), cv2.COLOR_RGB2GRAY)
-        out.append(cv2.calcOpticalFlowFarneback(ga, gb, None, 0.5, 2, 9, 3, 5, 1.1, 0))
+    u8 = lambda x: (x.permute(1, 2, 0).cpu().numpy() * 255).astype(np.uint8)
+    out = [dense_flow(u8(a), u8(b)) for a, b in zip(prev, nxt)]
     return torch.from_numpy(np.stack(out)).permute(0, 3, 1, 2).to(prev.device) / 4.0
 
 
@@ -508,9 +512,7 @@ def motion_speed(episodes, masks, pairs=64, seed=0):
         if len(frames) < 2:
             continue
         k = int(rng.integers(1, len(frames)))
-        a = cv2.cvtColor(frames[k - 1], cv2.COLOR_RGB2GRAY)
-        b = cv2.cvtColor(frames[k], cv2.COLOR_RGB2GRAY)
-        mag = np.linalg.norm(cv2.calcOpticalFlowFarneback(a, b, None, 0.5, 2, 9, 3, 5, 1.1, 0), axis=-1)
+        mag = np.linalg.norm(dense_flow(frames[k - 1], frames[k]), axis=-1)
         region = None
         if masks is not None and masks[e] is not None:
             region = masks[e][k - 1] | masks[e][k]

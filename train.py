@@ -128,9 +128,8 @@ def run_dir(cfg):
 # Checkpoints, logging, signals
 # ----------------------------------------------------------------------------
 def save_atomic(obj, path):
-    tmp = path + ".tmp"
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+    with xarm_env.atomic_path(path) as tmp:
+        torch.save(obj, tmp)
 
 
 def load_checkpoint(path):
@@ -151,18 +150,16 @@ def write_json(path, obj):
 
 
 def write_text(path, text):
-    """Written to a temporary file, then renamed: never half-written on disk."""
-    with open(path + ".tmp", "w") as f:
+    with xarm_env.atomic_path(path) as tmp, open(tmp, "w") as f:
         f.write(text)
-    os.replace(path + ".tmp", path)
 
 
 def save_figure(fig, path):
     """A matplotlib figure as PNG, atomically; the figure is closed."""
     import matplotlib.pyplot as plt
     fig.tight_layout()
-    fig.savefig(path + ".tmp.png", dpi=110)
-    os.replace(path + ".tmp.png", path)
+    with xarm_env.atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
     plt.close(fig)
 
 
@@ -253,9 +250,7 @@ class Trainer:
         """Drop metric rows written after the checkpoint we resume from."""
         if os.path.exists(self.metrics) and self.rank == 0:
             rows = [l for l in open(self.metrics) if json.loads(l)["step"] <= self.step]
-            with open(self.metrics + ".tmp", "w") as f:
-                f.writelines(rows)
-            os.replace(self.metrics + ".tmp", self.metrics)
+            write_text(self.metrics, "".join(rows))
 
     def save(self, done=False):
         if self.rank != 0:
@@ -317,14 +312,17 @@ class Trainer:
 
 
 class EMA:
+    """Exponential moving average of the parameters; buffers (the normalisation
+    statistics) are copied as they are, not averaged."""
     def __init__(self, model, decay):
         self.decay = decay
         self.shadow = {k: v.detach().clone() for k, v in model.state_dict().items()}
+        self.params = {k for k, _ in model.named_parameters()}
 
     @torch.no_grad()
     def update(self, model):
         for k, v in model.state_dict().items():
-            if v.dtype.is_floating_point:
+            if k in self.params:
                 self.shadow[k].mul_(self.decay).add_(v.detach(), alpha=1 - self.decay)
             else:
                 self.shadow[k].copy_(v)
@@ -394,6 +392,12 @@ def video_sources(cfg, clip_frames, robot_stride, split="train"):
 # ----------------------------------------------------------------------------
 # Stage 1: the latent action tokenizer, Eq. (2)
 # ----------------------------------------------------------------------------
+def refresh_due(step, total, every):
+    """Dead codes are refreshed every `every` steps, but never after the last one: a
+    code reset then is never trained, and the saved codebook's usage would count it."""
+    return step % every == 0 and step < total
+
+
 def train_tokenizer(cfg):
     tcfg, _ = model_configs(cfg, [])
     out = run_dir(cfg)
@@ -422,7 +426,7 @@ def train_tokenizer(cfg):
         return loss, logs
 
     def on_step(step):
-        if step % tcfg.refresh_every == 0:
+        if refresh_due(step, steps, tcfg.refresh_every):
             n = model.nsvq.refresh()
             if torch.distributed.is_initialized():  # every rank keeps rank 0's codebook
                 torch.distributed.broadcast(model.nsvq.codebook.data, 0)
@@ -456,8 +460,8 @@ def tokenizer_preview(model, sources, path, n=6):
     grid = torch.cat([torch.cat(list(r), 2) for r in rows], 1)                       # (3, rows*H, n*W)
     img = (grid.permute(1, 2, 0).numpy() * 255).astype(np.uint8)
     img = cv2.resize(img, (img.shape[1] * 3, img.shape[0] * 3), interpolation=cv2.INTER_NEAREST)
-    cv2.imwrite(path + ".tmp.png", img[..., ::-1])
-    os.replace(path + ".tmp.png", path)
+    with xarm_env.atomic_path(path) as tmp:
+        cv2.imwrite(tmp, img[..., ::-1])
 
 
 def _start(sampler, si):

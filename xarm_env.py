@@ -23,6 +23,7 @@ Run `python xarm_env.py --check --episodes 20` to test every expert and
 `python xarm_env.py --collect --episodes-per-task 200` to write demos.
 """
 import argparse
+import contextlib
 import glob
 import json
 import math
@@ -64,6 +65,7 @@ JOINT_RANGES = np.array([
 
 TASKS = ("pick_place", "stack", "drawer", "insert")
 MAX_STEPS = {"pick_place": 60, "stack": 60, "drawer": 50, "insert": 100}  # about 1.5x the expert's longest
+EVAL_SEED_OFFSET = 1_000_000  # demos use seeds from 0, evaluation from here: never the same layout
 PICK_PLACE_BLOCKS = 2  # the named block and one distractor, colours drawn from COLORS
 COLORS = {"red": (0.85, 0.15, 0.12), "green": (0.15, 0.7, 0.2),
           "blue": (0.15, 0.3, 0.85), "yellow": (0.9, 0.8, 0.1)}
@@ -428,7 +430,7 @@ class XArmEnv(gym.Env):
         mujoco.mj_forward(m, d)
         self._q_target = q0.copy()
         self._target_pos = np.clip(d.site_xpos[self._tcp].copy(), WORKSPACE_LO, WORKSPACE_HI)
-        self._target_yaw = self._tcp_yaw()
+        self._target_yaw = self.tcp_yaw
         self._gripper_cmd = -1.0
         self._steps = 0
         self._noise_rng = np.random.default_rng(None if seed is None else seed + 104729)
@@ -570,7 +572,15 @@ class XArmEnv(gym.Env):
         return q
 
     # ---------------- observation ----------------
-    def _tcp_yaw(self):
+    # What the state shows, and what the experts read (never the private fields).
+    @property
+    def tcp_pos(self):
+        """Measured tool centre point (3,) m."""
+        return self.data.site_xpos[self._tcp].copy()
+
+    @property
+    def tcp_yaw(self):
+        """Measured gripper yaw (rad) relative to the home orientation."""
         R = self.data.site_xmat[self._tcp].reshape(3, 3) @ self._R_home.T
         return math.atan2(R[1, 0], R[0, 0])
 
@@ -579,10 +589,24 @@ class XArmEnv(gym.Env):
         """Finger travel summed over both fingers (m): 0 closed, 2 x FINGER_STROKE open."""
         return float(self.data.qpos[self._finger_qadr].sum())
 
+    @property
+    def target_pos(self):
+        """The commanded TCP position the controller tracks (3,) m."""
+        return self._target_pos.copy()
+
+    @property
+    def target_yaw(self):
+        """The commanded yaw (rad)."""
+        return self._target_yaw
+
+    @property
+    def gripper_command(self):
+        """The last gripper command: -1 open ... 1 closed."""
+        return self._gripper_cmd
+
     def state(self):
-        d = self.data
-        return np.concatenate([d.site_xpos[self._tcp], [self._tcp_yaw(), self.gripper_opening], d.qpos[self._arm_qadr],
-                               self._target_pos, [self._target_yaw, self._gripper_cmd]]).astype(np.float32)
+        return np.concatenate([self.tcp_pos, [self.tcp_yaw, self.gripper_opening], self.data.qpos[self._arm_qadr],
+                               self.target_pos, [self.target_yaw, self.gripper_command]]).astype(np.float32)
 
     def _render_camera(self, cam):
         if self._renderer is None:
@@ -742,7 +766,7 @@ class Expert:
         start = {}
 
         def goal():
-            start.setdefault("pose", (self.env._target_pos + [0, 0, dz], self.env._target_yaw))
+            start.setdefault("pose", (self.env.target_pos + [0, 0, dz], self.env.target_yaw))
             return start["pose"]
         return goal
 
@@ -750,7 +774,7 @@ class Expert:
         e = self.env
         b, w = f"block_{e.target_color}", 2 * BLOCK_HALF
         plate = lambda: (np.r_[e.model.body_pos[e.model.body("plate").id][:2], PLATE_TOP + BLOCK_HALF + 0.004],
-                         e._target_yaw)
+                         e.target_yaw)
         return self._pick(b, w, BLOCK_HALF) + self._place(plate, w)
 
     def _plan_stack(self):
@@ -784,8 +808,8 @@ class Expert:
             # The peg turns with the gripper: align its faces to the hole's (yaw 0, period
             # 90 deg), and aim the peg, not the TCP, at the hole (offset measured live).
             peg, peg_yaw = e.body_pose("peg")
-            in_hand.setdefault("yaw", _wrap(peg_yaw - e._tcp_yaw(), math.pi / 2))
-            tcp = e.data.site_xpos[e._tcp]
+            in_hand.setdefault("yaw", _wrap(peg_yaw - e.tcp_yaw, math.pi / 2))
+            tcp = e.tcp_pos
             return np.r_[hole() + (tcp[:2] - peg[:2]), grip_z + 0.004], _wrap(-in_hand["yaw"], math.pi / 2)
         # A steep funnel: the peg enters the 38 mm hole only once within 3 mm of its axis.
         return self._pick("peg", 0.03, grip_z) + self._place(over_hole, 0.03, lift=0.10, slope=6.0, tol=0.003)
@@ -797,19 +821,19 @@ class Expert:
             phase = self.plan[self.stage]
             if phase[0] == "grip":
                 _, grip, done = phase
-                if done() and abs(e._gripper_cmd - grip) < 1e-6:
+                if done() and abs(e.gripper_command - grip) < 1e-6:
                     self.stage += 1
                     continue
                 a[4] = grip
                 break
             _, goal_fn, grip, lift, slope, tol = phase
             pos, yaw = goal_fn()
-            dyaw = _wrap(yaw - e._target_yaw)
-            err_xy = np.linalg.norm(pos[:2] - e._target_pos[:2]) + self.YAW_WEIGHT * abs(dyaw)
+            dyaw = _wrap(yaw - e.target_yaw)
+            err_xy = np.linalg.norm(pos[:2] - e.target_pos[:2]) + self.YAW_WEIGHT * abs(dyaw)
             goal = np.clip(np.r_[pos[:2], pos[2] + min(lift, slope * max(0.0, err_xy - tol / 2))],
                            WORKSPACE_LO, WORKSPACE_HI)
-            dpos = goal - e._target_pos
-            if np.linalg.norm(pos - e._target_pos) < tol and abs(dyaw) < 0.03 and abs(e._gripper_cmd - grip) < 1e-6:
+            dpos = goal - e.target_pos
+            if np.linalg.norm(pos - e.target_pos) < tol and abs(dyaw) < 0.03 and abs(e.gripper_command - grip) < 1e-6:
                 self.stage += 1
                 continue
             a = np.r_[np.clip(dpos / MAX_DPOS, -1, 1), np.clip(dyaw / MAX_DYAW, -1, 1), grip]
@@ -847,17 +871,29 @@ def run_expert(env, seed, noise=0.0, record=False):
 # ----------------------------------------------------------------------------
 # Robot demonstrations on disk (LeRobot key names), and their loader
 # ----------------------------------------------------------------------------
+@contextlib.contextmanager
+def atomic_path(path):
+    """A temporary name beside `path` to write to (same extension, for writers that
+    pick a format by it), renamed over `path` only if the block succeeds: a reader
+    never sees a half-written file, and a failed write leaves nothing behind."""
+    root, ext = os.path.splitext(path)
+    tmp = f"{root}.tmp{ext}"
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
 def _atomic_savez(path, **arrays):
-    tmp = path + ".tmp.npz"
-    np.savez_compressed(tmp, **arrays)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        np.savez_compressed(tmp, **arrays)
 
 
 def _atomic_json(path, obj):
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
+    with atomic_path(path) as tmp, open(tmp, "w") as f:
         json.dump(obj, f, indent=2)
-    os.replace(tmp, path)
 
 
 _progress = None  # episodes done, shared with collect_demos' progress bar
@@ -971,7 +1007,8 @@ def load_episode(path):
 
 def load_dataset(root):
     """All episodes of a data folder, sorted by episode index."""
-    paths = sorted(glob.glob(os.path.join(root, "episode_*.npz")))
+    # A write killed outright (SIGKILL) can leave its temporary file: never an episode.
+    paths = sorted(p for p in glob.glob(os.path.join(root, "episode_*.npz")) if not p.endswith(".tmp.npz"))
     if not paths:
         raise FileNotFoundError(f"no episode_*.npz files in {root}")
     return [load_episode(p) for p in paths]
@@ -1190,9 +1227,6 @@ def load_video_folder(folder, image_size=IMAGE_SIZE):
 # ----------------------------------------------------------------------------
 # Command line: --check and --collect
 # ----------------------------------------------------------------------------
-EVAL_SEED_OFFSET = 1_000_000  # evaluation seeds never overlap the demo seeds
-
-
 def check_experts(episodes, seed, tasks=TASKS, progress=True):
     from tqdm import tqdm
     result, step_times = {}, []
@@ -1216,7 +1250,8 @@ def main(argv=None):
     p.add_argument("--episodes", type=int, default=20, help="--check: episodes per task")
     p.add_argument("--episodes-per-task", type=int, default=200, help="--collect: demos per task")
     p.add_argument("--ego-episodes", type=int, default=120, help="--collect: egocentric clips")
-    p.add_argument("--seed", type=int, default=EVAL_SEED_OFFSET, help="first seed")
+    p.add_argument("--seed", type=int, default=None,
+                   help=f"first seed (default: {EVAL_SEED_OFFSET} for --check, held out; 0 for --collect)")
     p.add_argument("--tasks", default=",".join(TASKS), help="comma-separated task names")
     p.add_argument("--out", default="data", help="--collect: data root")
     p.add_argument("--json", action="store_true", help="print a JSON summary as the last line")
@@ -1226,7 +1261,7 @@ def main(argv=None):
     if bad:
         p.error(f"unknown task(s) {bad}; choose from {', '.join(TASKS)}")
     if a.check:
-        res, step_ms = check_experts(a.episodes, a.seed, tasks)
+        res, step_ms = check_experts(a.episodes, EVAL_SEED_OFFSET if a.seed is None else a.seed, tasks)
         print(f"{'task':<12}{'expert success':>16}")
         for t, r in res.items():
             print(f"{t:<12}{r:>16.2f}")
@@ -1236,7 +1271,7 @@ def main(argv=None):
     elif a.collect:
         t0 = time.time()
         n = collect_demos(os.path.join(a.out, "robot"), a.episodes_per_task, tasks,
-                          seed=0 if a.seed == EVAL_SEED_OFFSET else a.seed)
+                          seed=a.seed or 0)
         t1 = time.time()
         collect_ego(os.path.join(a.out, "ego"), a.ego_episodes)
         print(f"{n} demos in {t1 - t0:.1f} s, {a.ego_episodes} ego clips in {time.time() - t1:.1f} s")

@@ -64,7 +64,7 @@ def test_ik_tracks_targets_within_joint_limits():
         env.step(np.array([0, 0, 0, 0, 1.0]))
     q = env.state()[5:12]
     assert np.all(q >= xarm_env.JOINT_RANGES[:, 0] - 1e-6) and np.all(q <= xarm_env.JOINT_RANGES[:, 1] + 1e-6)
-    assert np.linalg.norm(env.state()[:3] - env._target_pos) < 0.005
+    assert np.linalg.norm(env.state()[:3] - env.target_pos) < 0.005
 
 
 @pytest.mark.parametrize("task", xarm_env.TASKS)
@@ -89,7 +89,7 @@ def test_success_cannot_be_fooled_by_lifting():
     # Holding it over the plate at placing height does not count either.
     plate = env.model.body_pos[env.model.body("plate").id][:2]
     for _ in range(30):
-        d = np.r_[plate, xarm_env.PLATE_TOP + xarm_env.BLOCK_HALF + 0.004] - env._target_pos
+        d = np.r_[plate, xarm_env.PLATE_TOP + xarm_env.BLOCK_HALF + 0.004] - env.target_pos
         env.step(np.r_[np.clip(d / xarm_env.MAX_DPOS, -1, 1), 0, 1])
     assert not env.is_success()
 
@@ -162,9 +162,9 @@ def test_bad_actions_and_options():
         env.step(np.array([0, np.nan, 0, 0, 0]))
     with pytest.raises(ValueError, match="inf"):
         env.step(np.array([0, 0, np.inf, 0, 0]))
-    before = env._target_pos.copy()
+    before = env.target_pos.copy()
     env.step(np.array([100.0, 0, 0, 0, 0]))  # clipped to one full step
-    assert np.isclose(env._target_pos[0] - before[0], xarm_env.MAX_DPOS)
+    assert np.isclose(env.target_pos[0] - before[0], xarm_env.MAX_DPOS)
     with pytest.raises(ValueError, match="unknown task"):
         xarm_env.make_env("juggle")
     with pytest.raises(ValueError, match="unknown perturbation"):
@@ -244,8 +244,8 @@ def test_state_carries_the_commanded_pose():
     obs, _ = env.reset(seed=0)
     assert obs["state"].shape == (xarm_env.STATE_DIM,)
     obs, *_ = env.step(np.array([0.5, -0.5, 0.2, 0.3, 1.0], np.float32))
-    assert np.allclose(obs["state"][12:15], env._target_pos, atol=1e-6)
-    assert np.isclose(obs["state"][15], env._target_yaw, atol=1e-6) and obs["state"][16] == 1.0
+    assert np.allclose(obs["state"][12:15], env.target_pos, atol=1e-6)
+    assert np.isclose(obs["state"][15], env.target_yaw, atol=1e-6) and obs["state"][16] == 1.0
 
 
 @pytest.mark.parametrize("task", xarm_env.TASKS)

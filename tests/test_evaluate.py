@@ -21,9 +21,21 @@ def test_wilson_interval():
     assert hi == 1 and abs(lo - 0.8389) < 1e-3
 
 
-def test_latency_harness_measures_what_it_says():
-    res = evaluate.measure_latency({"a": lambda: time.sleep(0.01), "b": lambda: time.sleep(0.03)}, n=10, warmup=2)
-    assert 9.5 < res["a"] < 15 and 29.5 < res["b"] < 36
+def test_latency_harness_measures_what_it_says(monkeypatch):
+    """On a simulated clock (a loaded machine cannot disturb it): the median of the
+    timed calls, the slow warm-up calls and a stray outlier left out, calls interleaved."""
+    clock, calls = [0.0], []
+    monkeypatch.setattr(evaluate.time, "perf_counter", lambda: clock[0])
+
+    def fn(name, seconds):
+        def call():
+            calls.append(name)
+            n = calls.count(name)
+            clock[0] += seconds * (50 if n <= 2 else 20 if n == 7 else 1)  # 2 slow warm-ups, one outlier
+        return call
+    res = evaluate.measure_latency({"a": fn("a", 0.01), "b": fn("b", 0.03)}, n=10, warmup=2)
+    assert res == {"a": pytest.approx(10.0), "b": pytest.approx(30.0)}
+    assert calls == ["a", "b"] * 12  # round-robin: a drifting machine affects both alike
 
 
 def _last_json(p):
@@ -117,7 +129,10 @@ def test_heading_agreement_measures_what_it_says(tiny_runs, tmp_path):
                    "--json", "--out", str(tmp_path))
     res = _last_json(p)
     assert set(res) == {"fast", "joint", "lawa", "blind"} and set(res["lawa"]) == {"held_out", "training"}
-    assert -1 <= res["lawa"]["held_out"]["drawer"] <= 1
+    # The CLI reports what the function computes on the same seeds.
+    policy, blind = evaluate.heading_agreement(evaluate.find_policies(str(tiny_runs), ["lawa"]), "drawer", [1000000])
+    assert res["lawa"]["held_out"]["drawer"] == pytest.approx(policy["lawa"], abs=1e-6)
+    assert res["blind"]["held_out"]["drawer"] == pytest.approx(blind, abs=1e-6) == pytest.approx(1, abs=1e-6)
 
 
 def test_missing_and_corrupt_checkpoints(tmp_path):
@@ -155,12 +170,14 @@ def test_study_runs_and_resumes(tiny_data, tmp_path):
         assert (out / f).exists(), f
     res = json.load(open(out / "study.json"))
     cells, _ = evaluate.study_plan((0,))
-    assert set(res["success"]) == set(cells) and all(0 <= v <= 100 for v in res["success"].values())
+    # One episode of one task: a cell's success is 0 or 100 (%), not a fraction.
+    assert set(res["success"]) == set(cells) and all(v in (0, 100) for v in res["success"].values())
     assert res["latency"]["lawa_gflop"] < res["latency"]["joint_gflop"] and res["perturb"]
     md = (out / "study.md").read_text()
     assert "Table 7" in md and "Table 1 per task" in md and "Total time of the study's jobs" in md
     # Every cell also measures its held-out heading, a cosine.
-    assert set(res["heading"]) == set(cells) and all(-1 <= v <= 1 for h in res["heading"].values() for v in h.values())
+    # One heading seed: the blind heading is the expert's own, 1.
+    assert set(res["heading"]) == set(cells) and all(v == pytest.approx(1) for v in res["heading_blind"].values())
     timing = json.load(open(out / "timing.json"))
     assert "perturbations" in timing and any(k.startswith("cell ") for k in timing) and all(v > 0 for v in timing.values())
     # A rerun finds every job done and trains nothing.
@@ -191,7 +208,7 @@ def test_grasp_diagnostics_measure_the_first_closing(monkeypatch):
     # Closing at once, without moving: the miss is the initial distance, nothing is carried.
     env = make("pick_place")
     env.reset(seed=seed)
-    d0 = 1000 * np.linalg.norm(env.data.site_xpos[env._tcp][:2] - env.grasp_target()[:2])
+    d0 = 1000 * np.linalg.norm(env.tcp_pos[:2] - env.grasp_target()[:2])
     r = evaluate.rollout(_ScriptedPolicy(envs, close_at_once=True), "pick_place", seed, exec_steps=1)
     assert abs(r["close_xy_mm"] - d0) < 0.2 and r["moved_mm"] < 5 and not r["success"]
     # The expert closes on its target and carries it.

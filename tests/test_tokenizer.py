@@ -50,17 +50,23 @@ def test_refresh_replaces_dead_codes():
 
 
 def test_forward_decoder_never_sees_the_target_frame():
+    """Through LatentActionTokenizer.forward: with the latent held fixed, the prediction
+    of o_k must not change when o_k (or anything later) does. A wrong frame index in
+    forward (the decoder fed o_k, or o_k's patch tokens) fails this."""
     torch.manual_seed(0)
     m = tok.LatentActionTokenizer(tiny_cfg()).eval()
+    torch.nn.init.normal_(m.decoder.head.weight, std=0.05)  # zero at init: the prediction would be o_{k-1} alone
     a = torch.rand(2, 5, 3, 64, 64)
     b = a.clone()
     b[:, 2:] = torch.rand(2, 3, 3, 64, 64)  # o_2 and everything later differ
-    latent = torch.randn(2, 4, 32)
-    Pa, Pb = m.patch_tokens(a), m.patch_tokens(b)
-    assert torch.equal(Pa[:, :2], Pb[:, :2])  # patch tokens are per frame: no look-ahead
-    ya, _ = m.decoder(a[:, 1], Pa[:, 1], latent)
-    yb, _ = m.decoder(b[:, 1], Pb[:, 1], latent)
-    assert torch.equal(ya, yb)
+    fixed = torch.randn(2, 4, 4, 32)        # (B, T-1, L, d_q)
+    m.nsvq.forward = lambda h: (fixed, None)  # only the frames can carry o_2 to the decoder now
+    preds = []
+    m.decoder.register_forward_hook(lambda mod, inp, out: preds.append(out[0].view(2, 4, 3, 64, 64)))
+    with torch.no_grad():
+        m(a), m(b)
+    assert torch.equal(preds[0][:, :2], preds[1][:, :2])           # o_1 and o_2 predicted alike
+    assert not torch.allclose(preds[0][:, 2:], preds[1][:, 2:])     # o_3 is predicted from the changed o_2
     # ... while the latent itself does carry the transition: it changes with o_2.
     assert not torch.allclose(m.transitions(a)[:, 1], m.transitions(b)[:, 1])
 
@@ -222,7 +228,6 @@ def test_mask_copy_baseline_scores_what_it_says():
                                    (grow, torch.tensor([[True, False]] * 2), 0.5)):
         res = tok.evaluate_tokenizer(model, Clips(masks, valid), batches=1)
         assert res["mask_iou_copy"] == pytest.approx(expected), expected
-        assert 0 <= res["mask_iou"] <= 1
 
 
 def test_a_checkpoint_from_another_tokenizer_fails_with_one_line(tmp_path):

@@ -44,8 +44,8 @@ def test_tiny_end_to_end_per_mode(tiny_runs):
     assert "stride" in json.load(open(tiny_runs / "tokenizer" / "config.json"))["sources"]["ego"]
 
 
-def _weights(path):
-    return torch.load(path, weights_only=True)["model"]
+def _weights(path, key="model"):
+    return torch.load(path, weights_only=True)[key]
 
 
 def test_resume_gives_the_same_weights(tiny_data, tiny_runs, tmp_path):
@@ -55,8 +55,9 @@ def test_resume_gives_the_same_weights(tiny_data, tiny_runs, tmp_path):
     run_script(*common, "--out", str(tmp_path / "resumed"), "--stop-after", "3")
     assert torch.load(tmp_path / "resumed" / "ckpt.pt", weights_only=True)["step"] == 3
     run_script(*common, "--out", str(tmp_path / "resumed"))
-    a, b = _weights(tmp_path / "straight" / "ckpt.pt"), _weights(tmp_path / "resumed" / "ckpt.pt")
-    assert all(torch.equal(a[k], b[k]) for k in a)
+    for key in ("model", "ema"):  # evaluation loads the EMA weights
+        a, b = _weights(tmp_path / "straight" / "ckpt.pt", key), _weights(tmp_path / "resumed" / "ckpt.pt", key)
+        assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a), key
     rows = [json.loads(l)["step"] for l in open(tmp_path / "resumed" / "metrics.jsonl")]
     assert rows == sorted(set(rows))  # no duplicated rows after the resume
 
@@ -75,7 +76,7 @@ def test_sigterm_checkpoints_and_resumes(tiny_data, tiny_runs, tmp_path):
     assert p.wait(60) == 130
     state = torch.load(out / "ckpt.pt", weights_only=True)
     assert 0 < state["step"] < 100000 and not state["done"]
-    assert not list(out.glob("*.tmp"))  # nothing half-written
+    assert not list(out.glob("*.tmp*"))  # nothing half-written
 
 
 def test_nan_loss_stops_and_keeps_the_last_good_checkpoint(tmp_path):
@@ -143,3 +144,54 @@ def test_equals_syntax_and_data_fraction():
     eps = [{"task": np.array([t])} for t in ["a"] * 10 + ["b"] * 20]
     picked = train.select_demos(eps, 0.1)
     assert [str(e["task"][0]) for e in picked] == ["a"] + ["b"] * 2
+
+
+def test_policy_samples_line_up_in_time():
+    """A sample at step t holds o_t with a_t..a_{t+H-1}, the futures o_{t+s}, o_{t+2s}, ...
+    and the latents of the clip that starts at o_t, clamped at the episode's end.
+    Every array of the episode carries its own step index, so a shifted index shows."""
+    import wam
+    wcfg = wam.WAMConfig()
+    H, s, F_ = wcfg.horizon, wcfg.video_stride, wcfg.video_frames
+    T = 13
+    steps = np.arange(T)
+    img = np.broadcast_to(steps.astype(np.uint8)[:, None, None, None], (T, 64, 64, 3)).copy()
+    ep = {"observation.images.base": img, "observation.images.wrist": img + 100,
+          "observation.state": np.repeat(steps[:, None], 17, 1).astype(np.float32),
+          "action": np.repeat(steps[:, None], 5, 1).astype(np.float32),
+          "language_instruction": np.array(["open the drawer"] * T)}
+
+    class Tokenizer:  # the latent of a transition is the index of the frame it starts from
+        def encode(self, frames):
+            first = (frames[:, :-1].mean((2, 3, 4)) * 255).round()
+            return None, first[..., None, None].expand(-1, -1, 2, 3)
+
+    latents = train.latent_targets(Tokenizer(), [ep], wcfg)
+    batch = train.PolicyData([ep], wcfg, latents).sample(np.random.default_rng(0), 64)
+    ts = (batch["base"].mean((1, 2, 3)) * 255).round().long().tolist()
+    assert set(ts) == set(range(T))
+    for i, t in enumerate(ts):
+        assert (batch["wrist"][i] * 255).round().eq(t + 100).all() and batch["state"][i].eq(t).all()
+        a = np.arange(t, t + H)
+        assert batch["action"][i, :, 0].tolist() == np.minimum(a, T - 1).tolist()
+        assert batch["action_valid"][i].tolist() == (a <= T - 1).tolist()
+        fut = t + s * np.arange(1, F_ + 1)
+        assert (batch["future"][i].mean((1, 2, 3)) * 255).round().tolist() == np.minimum(fut, T - 1).tolist()
+        assert batch["future_valid"][i].tolist() == (fut <= T - 1).tolist()
+        assert batch["latent"][i, :, 0, 0].tolist() == np.minimum(t + s * np.arange(F_), T - 1).tolist()
+        assert batch["latent_valid"][i].tolist() == (fut <= T - 1).tolist()
+
+
+def test_the_ema_checkpoint_carries_the_normalisation(tiny_runs):
+    """Evaluation loads the EMA weights: they must hold the demos' state and latent
+    statistics, not the zeros and ones the model starts with."""
+    state = torch.load(tiny_runs / "lawa" / "ckpt.pt", weights_only=True)
+    for k in ("state_mean", "state_std", "latent_mean", "latent_std"):
+        assert torch.equal(state["ema"][k], state["model"][k]), k
+    assert state["ema"]["state_mean"].abs().sum() > 0 and not torch.equal(state["ema"]["state_std"], torch.ones(17))
+    assert state["ema"]["latent_mean"].abs().sum() > 0
+
+
+def test_no_code_refresh_after_the_last_step():
+    due = [s for s in range(1, 1201) if train.refresh_due(s, 1200, 100)]
+    assert due == list(range(100, 1200, 100))  # 11 refreshes; none at step 1200, after the last update

@@ -237,3 +237,19 @@ def test_model_files_stand_alone():
             "assert not bad, bad")
     subprocess.run([sys.executable, "-c", code], check=True)
     assert wam.build_vocabulary(["Open the drawer.", "open, the: DRAWER"]) == ["drawer", "open", "the"]
+
+
+@torch.no_grad()
+def test_actions_depend_on_each_camera():
+    """Without the state the images are all a policy has: changing either camera's
+    image changes the sampled chunk, in every mode (the same noise otherwise)."""
+    images, words, state = inputs()
+    g = lambda: torch.Generator().manual_seed(3)
+    for mode in wam.MODES:
+        m = model(mode)
+        a = m.sample(images, words, state, generator=g())["action"]
+        assert torch.equal(a, m.sample(images, words, state, generator=g())["action"])
+        for cam in ("base", "wrist"):
+            other = dict(images, **{cam: torch.rand_like(images[cam])})
+            b = m.sample(other, words, state, generator=g())["action"]
+            assert (a - b).abs().max() > 1e-4, (mode, cam)

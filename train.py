@@ -64,7 +64,7 @@ class TrainConfig:
     log_every: int = 25             # steps between metrics.jsonl rows
     ckpt_every: int = 200           # steps between checkpoints
     ema: float = 0.995              # EMA decay of the policy weights used for evaluation
-    augment: int = 4                # random-shift augmentation of policy images (pixels)
+    augment: int = 0                # random-shift augmentation of policy images (pixels); off: the base camera is fixed, and a shift of its image moves where the block appears to be
     stop_after: int = 0             # stop (checkpointed, resumable) once this step is reached; 0 = never
 
 

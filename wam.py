@@ -382,7 +382,10 @@ class WorldActionModel(nn.Module):
         if batch.get("action") is not None:
             targets["action"] = batch["action"]
             valid["action"] = batch["action_valid"].float()[..., None]
-        branches = [b for b in GROUPS[1:] if b in targets and b in TRAIN_BRANCHES[cfg.mode]]
+        # A video branch with zero weight (the yardstick) is skipped where no other branch
+        # reads it (all but Joint-WAM): the same loss, at half the cost.
+        skip = {"video"} if cfg.lambda_video == 0 and cfg.mode != "joint" else set()
+        branches = [b for b in GROUPS[1:] if b in targets and b in TRAIN_BRANCHES[cfg.mode] and b not in skip]
         segments, taus, noise = [("obs", obs)], {}, {}
         shifts = {"video": cfg.tau_shift_video, "latent": cfg.tau_shift_latent, "action": cfg.tau_shift_action}
         for b in branches:  # independent noise and flow time per branch

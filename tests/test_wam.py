@@ -215,6 +215,12 @@ def test_action_regression_yardstick_is_deterministic_and_fits():
     batch["action"] = a + 0.5
     _, logs = m(batch)
     assert abs(logs["loss_action"] - 0.25) < 1e-5
+    # With the video loss off, the video branch Fast-WAM's actions cannot see is not computed.
+    m.cfg.lambda_video = 0.0
+    batch.update(future=torch.rand(2, m.cfg.video_frames, 3, 64, 64),
+                 future_valid=torch.ones(2, m.cfg.video_frames, dtype=torch.bool))
+    loss, logs = m(batch)
+    assert set(logs) == {"loss_action"} and abs(float(loss) - 0.25) < 1e-5
 
 
 def test_no_proprio_policy_ignores_the_state():

@@ -64,7 +64,7 @@ JOINT_RANGES = np.array([
     [-6.28319, 6.28319], [-1.69297, 3.14159], [-6.28319, 6.28319]])
 
 TASKS = ("pick_place", "stack", "drawer", "insert")
-MAX_STEPS = {"pick_place": 60, "stack": 60, "drawer": 50, "insert": 100}  # about 1.5x the expert's longest
+MAX_STEPS = {"pick_place": 60, "stack": 60, "drawer": 50, "insert": 100}  # 1.3-1.7x the expert's longest (noisy demos)
 EVAL_SEED_OFFSET = 1_000_000  # demos use seeds from 0, evaluation from here: never the same layout
 PICK_PLACE_BLOCKS = 2  # the named block and one distractor, colours drawn from COLORS
 COLORS = {"red": (0.85, 0.15, 0.12), "green": (0.15, 0.7, 0.2),

@@ -511,15 +511,15 @@ def study(out, budget_name="default", data="data"):
     # (name, estimated seconds, function) for every job; estimates only drive the ETA.
     jobs = []
     for name, j in _pretraining_jobs(cells).items():
-        # measured steps/s: tokenizer 3.3 (with the mask head's full-resolution skip), video 7.5
+        # measured steps/s (fresh clone, commit c0be3c5): tokenizer 3.6, video 7.2
         steps = b[j["stage"] + "_steps"]
-        jobs.append((f"pretrain {name}", steps / 3.3 if j["stage"] == "tokenizer" else steps / 7.5,
+        jobs.append((f"pretrain {name}", steps / 3.6 if j["stage"] == "tokenizer" else steps / 7.2,
                      lambda name=name, j=j, steps=steps: _pretrain(name, {**common, **j, "steps": steps})))
     for name, c in cells.items():
-        # measured in the default study: policy steps/s per mode, loading (latent targets for
-        # lawa), about 1.5 s per evaluated episode, 0.2 s per heading seed
-        est = b["policy_steps"] / {"fast": 5.4, "joint": 4.6, "lawa": 3.7}[c["mode"]]
-        est += (25 if c["mode"] == "lawa" else 10) + len(b["tasks"]) * (1.5 * b["episodes"] + 0.2 * b["heading_episodes"])
+        # measured (commit c0be3c5): policy steps/s per mode, loading (latent targets for
+        # lawa), about 1.1 s per evaluated episode, 0.2 s per heading seed
+        est = b["policy_steps"] / {"fast": 4.8, "joint": 5.1, "lawa": 4.1}[c["mode"]]
+        est += (25 if c["mode"] == "lawa" else 10) + len(b["tasks"]) * (1.1 * b["episodes"] + 0.2 * b["heading_episodes"])
         jobs.append((f"cell {name}", est, lambda name=name, c=c: _study_cell(name, c, b, common, cell_dir)))
     # Latency does not depend on the weights: random-init models at the default config
     # (no <runs>/<mode>/ckpt.pt exists under the study's runs, which are named by cell).

@@ -516,7 +516,7 @@ def study(out, budget_name="default", data="data"):
         jobs.append((f"pretrain {name}", steps / 3.6 if j["stage"] == "tokenizer" else steps / 7.2,
                      lambda name=name, j=j, steps=steps: _pretrain(name, {**common, **j, "steps": steps})))
     for name, c in cells.items():
-        # measured (commit c0be3c5): policy steps/s per mode, loading (latent targets for
+        # measured (commit c0be3c5; fast: its rate once running alone): policy steps/s per mode, loading (latent targets for
         # lawa), about 1.1 s per evaluated episode, 0.2 s per heading seed
         est = b["policy_steps"] / {"fast": 4.8, "joint": 5.1, "lawa": 4.1}[c["mode"]]
         est += (25 if c["mode"] == "lawa" else 10) + len(b["tasks"]) * (1.1 * b["episodes"] + 0.2 * b["heading_episodes"])

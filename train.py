@@ -64,7 +64,8 @@ class TrainConfig:
     log_every: int = 25             # steps between metrics.jsonl rows
     ckpt_every: int = 200           # steps between checkpoints
     ema: float = 0.995              # EMA decay of the policy weights used for evaluation
-    augment: int = 0                # random-shift augmentation of policy images (pixels); off: the base camera is fixed, and a shift of its image moves where the block appears to be
+    augment: int = 0                # random shift of policy images (pixels); off: the base camera is
+                                    # fixed, so a shift moves where the block appears to be
     stop_after: int = 0             # stop (checkpointed, resumable) once this step is reached; 0 = never
 
 
@@ -365,20 +366,19 @@ def load_sources(robot_dir="data/robot", ego_dir="data/ego", video_dirs=(), spli
         n_val = max(1, int(round(len(items) * val_fraction))) if len(items) > 1 else 0
         return items[:len(items) - n_val] if split == "train" else items[len(items) - n_val:]
 
-    robot = xarm_env.load_dataset(robot_dir)
-    robot = split_eps(robot)
+    robot = split_eps(xarm_env.load_dataset(robot_dir))
     sources.append(tok.Source("robot", [e[f"observation.images.{camera}"] for e in robot],
-                          [e[f"observation.masks.{camera}"] for e in robot], is_robot=True))
+                              [e[f"observation.masks.{camera}"] for e in robot], is_robot=True))
     if use_ego and ego_dir and ego_fraction > 0:
         ego = split_eps(xarm_env.load_dataset(ego_dir))
         ego = ego[:max(1, int(round(len(ego) * ego_fraction)))]
         sources.append(tok.Source("ego", [e["observation.images.ego"] for e in ego],
-                              [e["observation.masks.ego"] for e in ego]))
+                                  [e["observation.masks.ego"] for e in ego]))
     for d in video_dirs:
         vids = split_eps(xarm_env.load_video_folder(d))
         masks = [m for _, m in vids]
         sources.append(tok.Source(os.path.basename(os.path.normpath(d)), [f for f, _ in vids],
-                              masks if all(m is not None for m in masks) else None))
+                                  masks if all(m is not None for m in masks) else None))
     return [s for s in sources if s.episodes]
 
 

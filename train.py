@@ -686,6 +686,9 @@ def load_policy(path, device="cpu"):
 # ----------------------------------------------------------------------------
 # Command line
 # ----------------------------------------------------------------------------
+STAGES = {"tokenizer": train_tokenizer, "video": train_video, "policy": train_policy}
+
+
 def parse_config(argv=None):
     """Every TrainConfig field as a flag (--data-fraction 0.1 or --data-fraction=0.1)."""
     p = argparse.ArgumentParser(description="Train the LAWA tokenizer, video expert or policy.")
@@ -726,8 +729,7 @@ def main(argv=None):
     cfg = parse_config(argv)
     torch.set_num_threads(max(1, torch.get_num_threads()))
     try:
-        fn = {"tokenizer": train_tokenizer, "video": train_video, "policy": train_policy}[cfg.stage]
-        out = fn(cfg)
+        out = STAGES[cfg.stage](cfg)
     except Interrupted as e:
         return 130 if e.by_signal else 0
     except (FileNotFoundError, ValueError, FloatingPointError) as e:

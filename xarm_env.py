@@ -347,9 +347,60 @@ def _yaw_quat(yaw):
 # ----------------------------------------------------------------------------
 @dataclass
 class Perturbation:
-    """One named perturbation and its severity in [0, 1]."""
+    """One named perturbation and its severity s in [0, 1] (the LIBERO-Plus analog,
+    Table 2). Each acts at one point of reset or observation; these methods are the only
+    code that reads the name. `prng` is the reset's perturbation stream, drawn from in
+    a fixed order (scene, layout, robot, language), so a perturbation changes only what
+    it names."""
     name: str = "none"
     severity: float = 1.0
+
+    def edit_scene(self, env, prng):
+        """camera: the base camera orbits its target (up to 35 deg azimuth, 12 deg
+        elevation); light: intensity, colour and direction; background: table and wall
+        colours. Applied on the env's model after reset restored its defaults."""
+        m, sev, base = env.model, self.severity, env._defaults
+        if self.name == "camera":
+            az = prng.choice([-1, 1]) * math.radians(35) * sev
+            el = math.radians(12) * sev * prng.choice([-1, 1])
+            rel = _rz(az) @ (BASE_CAM_POS - BASE_CAM_TARGET)
+            r_xy, dist = np.linalg.norm(rel[:2]), np.linalg.norm(rel)
+            elev = math.atan2(rel[2], r_xy) + el
+            rel = np.array([rel[0] / r_xy * dist * math.cos(elev), rel[1] / r_xy * dist * math.cos(elev),
+                            dist * math.sin(elev)])
+            env.set_camera_pose("base", BASE_CAM_TARGET + rel, BASE_CAM_TARGET)
+        elif self.name == "light":
+            m.light_diffuse[:] = base["light_diffuse"] * (1 + prng.choice([-0.7, 0.9]) * sev)
+            m.light_diffuse[:] *= (1 + 0.4 * sev * prng.uniform(-1, 1, 3))
+            m.light_dir[:] = base["light_dir"] + sev * np.array([prng.uniform(-1, 1), -0.6, 0.0])
+        elif self.name == "background":
+            table, wall = m.geom("table").id, m.geom("wall").id
+            m.mat_rgba[m.material("table").id, :3] = np.clip(1.0 + sev * prng.uniform(-0.6, 0.6, 3), 0.2, 1.6)
+            m.geom_rgba[wall, :3] = np.clip(base["geom_rgba"][wall, :3] + sev * prng.uniform(-0.6, 0.6, 3), 0, 1)
+            m.geom_rgba[table, :3] = np.clip(base["geom_rgba"][table, :3] + sev * prng.uniform(-0.5, 0.3, 3), 0, 1)
+
+    def layout(self, prng):
+        """layout: the object region widened by 80% s and shifted 5 s cm sideways.
+        Returns (spread factor, (dx, dy) shift in m)."""
+        if self.name != "layout":
+            return 1.0, np.zeros(2)
+        return 1.0 + 0.8 * self.severity, np.array([0.0, prng.choice([-1, 1]) * 0.05 * self.severity])
+
+    def initial_joints(self, q0, prng):
+        """robot: the initial joint angles + N(0, 0.25 s) rad, within the joint limits."""
+        if self.name != "robot":
+            return q0
+        return np.clip(q0 + prng.normal(0, 0.25 * self.severity, 7), JOINT_RANGES[:, 0], JOINT_RANGES[:, 1])
+
+    def templates(self, task):
+        """language: an instruction paraphrase never used in training."""
+        return (PARAPHRASES if self.name == "language" else TEMPLATES)[task]
+
+    def image(self, rgb, rng):
+        """noise: Gaussian pixel noise of std 30 s on every camera image."""
+        if self.name != "noise":
+            return rgb
+        return np.clip(rgb + rng.normal(0, 30.0 * self.severity, rgb.shape), 0, 255).astype(np.uint8)
 
 
 class XArmEnv(gym.Env):
@@ -414,15 +465,11 @@ class XArmEnv(gym.Env):
         # so a perturbation changes only what it names.
         layout_rng = self.np_random
         prng = np.random.default_rng(None if seed is None else seed + 7919)
-        self._apply_appearance(prng)
-        spread = 1.0 + (0.8 * self.perturbation.severity if self.perturbation.name == "layout" else 0.0)
-        shift = (np.array([0.0, prng.choice([-1, 1]) * 0.05 * self.perturbation.severity])
-                 if self.perturbation.name == "layout" else np.zeros(2))
-        self._place_objects(layout_rng, spread, shift)
-        q0 = HOME_Q.copy()
-        if self.perturbation.name == "robot":
-            q0 = q0 + prng.normal(0, 0.25 * self.perturbation.severity, 7)
-            q0 = np.clip(q0, JOINT_RANGES[:, 0], JOINT_RANGES[:, 1])
+        for k, v in self._defaults.items():  # undo the last reset's scene perturbation
+            getattr(m, k)[:] = v
+        self.perturbation.edit_scene(self, prng)
+        self._place_objects(layout_rng, *self.perturbation.layout(prng))
+        q0 = self.perturbation.initial_joints(HOME_Q.copy(), prng)
         d.qpos[self._arm_qadr] = q0
         d.ctrl[:7] = q0
         d.ctrl[7:9] = FINGER_STROKE
@@ -434,7 +481,7 @@ class XArmEnv(gym.Env):
         self._gripper_cmd = -1.0
         self._steps = 0
         self._noise_rng = np.random.default_rng(None if seed is None else seed + 104729)
-        templates = (PARAPHRASES if self.perturbation.name == "language" else TEMPLATES)[self.task]
+        templates = self.perturbation.templates(self.task)
         self.instruction = templates[int(prng.integers(len(templates)))].format(color=self.target_color or "")
         obs = self._observe()
         return obs, self._info()
@@ -478,37 +525,6 @@ class XArmEnv(gym.Env):
             set_free("peg", pts[0], PEG_HALF, rng.uniform(-OBJECT_YAW, OBJECT_YAW))
             m.body_pos[m.body("fixture").id][:2] = pts[1]
         mujoco.mj_forward(m, d)
-
-    def _apply_appearance(self, prng):
-        """Camera, light and background perturbations edit the model; reset undoes them."""
-        m, p = self.model, self.perturbation
-        for k, v in self._defaults.items():
-            getattr(m, k)[:] = v
-        sev = p.severity
-        if p.name == "camera":
-            # Orbit the base camera about its target: azimuth and elevation shifts.
-            az = prng.choice([-1, 1]) * math.radians(35) * sev
-            el = math.radians(12) * sev * prng.choice([-1, 1])
-            rel = BASE_CAM_POS - BASE_CAM_TARGET
-            rel = _rz(az) @ rel
-            r_xy = np.linalg.norm(rel[:2])
-            elev = math.atan2(rel[2], r_xy) + el
-            dist = np.linalg.norm(rel)
-            rel = np.array([rel[0] / r_xy * dist * math.cos(elev), rel[1] / r_xy * dist * math.cos(elev),
-                            dist * math.sin(elev)])
-            self.set_camera_pose("base", BASE_CAM_TARGET + rel, BASE_CAM_TARGET)
-        elif p.name == "light":
-            m.light_diffuse[:] = self._defaults["light_diffuse"] * (1 + prng.choice([-0.7, 0.9]) * sev)
-            m.light_diffuse[:] *= (1 + 0.4 * sev * prng.uniform(-1, 1, 3))
-            m.light_dir[:] = self._defaults["light_dir"] + sev * np.array([prng.uniform(-1, 1), -0.6, 0.0])
-        elif p.name == "background":
-            table, wall = m.geom("table").id, m.geom("wall").id
-            m.mat_rgba[m.material("table").id, :3] = np.clip(
-                1.0 + sev * prng.uniform(-0.6, 0.6, 3), 0.2, 1.6)
-            m.geom_rgba[wall, :3] = np.clip(self._defaults["geom_rgba"][wall, :3]
-                                            + sev * prng.uniform(-0.6, 0.6, 3), 0, 1)
-            m.geom_rgba[table, :3] = np.clip(self._defaults["geom_rgba"][table, :3]
-                                             + sev * prng.uniform(-0.5, 0.3, 3), 0, 1)
 
     def set_camera_pose(self, camera, pos, target):
         right, up, f = _xyaxes(pos, target)
@@ -624,10 +640,7 @@ class XArmEnv(gym.Env):
         obs, self._masks = {}, {}
         for cam in CAMERAS:
             rgb, mask = self._render_camera(cam)
-            if self.perturbation.name == "noise":
-                sigma = 30.0 * self.perturbation.severity
-                rgb = np.clip(rgb + self._noise_rng.normal(0, sigma, rgb.shape), 0, 255).astype(np.uint8)
-            obs[cam], self._masks[cam] = rgb, mask
+            obs[cam], self._masks[cam] = self.perturbation.image(rgb, self._noise_rng), mask
         obs["state"] = self.state()
         obs["instruction"] = self.instruction
         return obs

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import evaluate
+import study
 import wam
 import xarm_env
 from conftest import run_script
@@ -148,7 +149,7 @@ def test_missing_and_corrupt_checkpoints(tmp_path):
 
 
 def test_study_plan_covers_the_papers_comparisons():
-    cells, tables = evaluate.study_plan((0, 1, 2))
+    cells, tables = study.study_plan((0, 1, 2))
     assert all(len(v) == 3 for v in tables["table1"].values()) and len(tables["table1"]) == 6
     # Variants at their defaults are the Table 1 cells, trained once.
     assert tables["table3"][("lawa", 1.0, True)] == tables["table1"][("lawa", 1.0)][0]
@@ -157,19 +158,19 @@ def test_study_plan_covers_the_papers_comparisons():
     assert cells[tables["table7"][("+LA+EP+Flow", 0.1)]] == dict(mode="lawa", seed=0, data_fraction=0.1, no_ego=False,
                                                                   ego_fraction=1.0, aux="flow", aux_grad=1.0)
     assert cells[tables["table7"][("+LA+EP", 1.0)]]["aux"] == "none"
-    pre = evaluate._pretraining_jobs(cells)
+    pre = study._pretraining_jobs(cells)
     assert {"tokenizer", "tokenizer_noego_none", "tokenizer_flow_grad1", "tokenizer_grad1", "tokenizer_ego0.1",
             "video_ego0.5"} <= set(pre)
 
 
 def test_study_runs_and_resumes(tiny_data, tmp_path):
     out = tmp_path / "results"
-    args = ("evaluate.py", "--study", "--study-budget", "tiny", "--data", str(tiny_data), "--out", str(out))
-    p = run_script(*args, timeout=900)
+    args = ("--data", str(tiny_data), "--out", str(out))
+    p = run_script("study.py", "--budget", "tiny", *args, timeout=900)
     for f in ("study.md", "study.json", "study.png"):
         assert (out / f).exists(), f
     res = json.load(open(out / "study.json"))
-    cells, _ = evaluate.study_plan((0,))
+    cells, _ = study.study_plan((0,))
     # One episode of one task: a cell's success is 0 or 100 (%), not a fraction.
     assert set(res["success"]) == set(cells) and all(v in (0, 100) for v in res["success"].values())
     assert res["latency"]["lawa_gflop"] < res["latency"]["joint_gflop"] and res["perturb"]
@@ -180,9 +181,9 @@ def test_study_runs_and_resumes(tiny_data, tmp_path):
     assert set(res["heading"]) == set(cells) and all(v == pytest.approx(1) for v in res["heading_blind"].values())
     timing = json.load(open(out / "timing.json"))
     assert "perturbations" in timing and any(k.startswith("cell ") for k in timing) and all(v > 0 for v in timing.values())
-    # A rerun finds every job done and trains nothing.
+    # A rerun (through evaluate.py's alias) finds every job done and trains nothing.
     t0 = time.time()
-    p = run_script(*args, timeout=300)
+    p = run_script("evaluate.py", "--study", "--study-budget", "tiny", *args, timeout=300)
     assert "policy" not in p.stderr and time.time() - t0 < 120
 
 

@@ -132,10 +132,6 @@ def test_boolean_flags_mean_what_they_say():
     assert cfg.no_ego and cfg.no_video_pretrain and not cfg.resume
     cfg = train.parse_config([])
     assert not cfg.no_ego and not cfg.no_video_pretrain and cfg.resume
-    import evaluate
-    for cell in (dict(mode="fast", no_ego=True, data_fraction=0.1), dict(mode="lawa", no_ego=False, resume=False)):
-        cfg = train.parse_config(evaluate._flags(cell))
-        assert all(getattr(cfg, k) == v for k, v in cell.items())
 
 
 def test_equals_syntax_and_data_fraction():

@@ -10,8 +10,9 @@ and Figure 7), side by side for fast / joint / lawa.
   python evaluate.py --tokenizer                   # held-out tokenizer metrics
   python evaluate.py --heading                     # does the first chunk head where the expert does?
 
-Outputs go to runs/eval/ (eval_info.json, results.md, success.png, videos/). study.py
-trains and runs all of the above (`python evaluate.py --study` is an alias of it).
+Outputs go to runs/eval/ (eval_info.json, results.md, success.png, videos/).
+experiments/study.py trains and runs all of the above (`python evaluate.py --study`
+is an alias of it).
 """
 import argparse
 import dataclasses
@@ -644,13 +645,13 @@ def main(argv=None):
                    "on --episodes held-out and as many training seeds")
     p.add_argument("--videos", type=int, default=1, help="rollout videos per mode and task")
     p.add_argument("--exec-steps", type=int, default=EXEC_STEPS, help="actions executed per predicted chunk")
-    p.add_argument("--study", action="store_true", help="alias of python study.py (every comparison of the paper, "
+    p.add_argument("--study", action="store_true", help="alias of python experiments/study.py (every comparison of the paper, "
                    "trained and evaluated into --out, default results/)")
-    p.add_argument("--study-budget", default="default", help="with --study: study.py's --budget")
+    p.add_argument("--study-budget", default="default", help="with --study: experiments/study.py's --budget")
     p.add_argument("--json", action="store_true", help="print a JSON summary as the last line")
     a = p.parse_args(argv)
     if a.study:
-        import study
+        from experiments import study
         return study.main(["--budget", a.study_budget, "--out", a.out or "results", "--data", a.data])
     a.modes = [m for m in a.modes.split(",") if m]
     a.tasks = [t for t in a.tasks.split(",") if t]

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import evaluate
-import study
+from experiments import study
 import wam
 import xarm_env
 from conftest import run_script
@@ -98,8 +98,40 @@ def test_imagine_and_tokenizer(tiny_runs, tiny_data, tmp_path):
                    "--out", str(tmp_path))
     res = _last_json(p)
     keys = {"l1_true", "l1_shuffled", "l1_copy", "mask_iou", "mask_iou_copy", "code_usage", "perplexity"}
-    assert keys | {"sources"} == set(res) and all(keys == set(r) for r in res["sources"].values())
-    assert set(res["sources"]) == {"robot", "ego"}
+    probe = {f"action_probe{k}_{m}" for k in ("", "_untrained", "_pixels") for m in ("r2", "r2_xyz", "gripper_acc")}
+    assert keys | probe | {"sources", "action_probe_gripper_majority"} == set(res)
+    assert all(keys == set(r) for r in res["sources"].values()) and set(res["sources"]) == {"robot", "ego"}
+
+
+def _probe_episodes(n=20, T=30, seed=0):
+    """Synthetic demos: random actions, a gripper command that closes once mid-episode."""
+    rng = np.random.default_rng(seed)
+    eps = []
+    for i in range(n):
+        state = np.zeros((T, 17), np.float32)
+        state[T // 2:, 16] = 1.0
+        eps.append({"task": np.array(["a" if i % 2 else "b"] * T), "action": rng.uniform(-1, 1, (T, 5)).astype(np.float32),
+                    "observation.state": state})
+    return eps
+
+
+def test_action_probe_scores_known_answers():
+    """Features that are the summed actions (and the gripper's change) score R^2 1 and
+    accuracy 1; features of pure noise score R^2 about 0 on held-out demos."""
+    stride, eps = 2, _probe_episodes()
+
+    def truth(ep):
+        ts = np.arange(0, len(ep["action"]) - stride, evaluate.PROBE_EVERY)
+        moved = np.stack([ep["action"][t:t + stride, :3].sum(0) for t in ts])
+        closes = (ep["observation.state"][ts + stride, 16] > ep["observation.state"][ts, 16])[:, None]
+        return np.concatenate([moved, closes], 1), ts
+
+    exact = evaluate.action_probe(eps, truth, stride, ridge=1e-6)
+    assert exact["r2"] == pytest.approx(1, abs=1e-4) and exact["gripper_acc"] == 1.0
+    assert exact["gripper_majority"] < 1.0  # some transitions close the gripper
+    rng = np.random.default_rng(1)
+    noise = evaluate.action_probe(eps, lambda ep: (rng.normal(size=(len(truth(ep)[1]), 8)), truth(ep)[1]), stride)
+    assert abs(noise["r2"]) < 0.1 and noise["gripper_acc"] == pytest.approx(noise["gripper_majority"], abs=0.05)
 
 
 def test_heading_agreement_measures_what_it_says(tiny_runs, tmp_path):
@@ -166,7 +198,7 @@ def test_study_plan_covers_the_papers_comparisons():
 def test_study_runs_and_resumes(tiny_data, tmp_path):
     out = tmp_path / "results"
     args = ("--data", str(tiny_data), "--out", str(out))
-    p = run_script("study.py", "--budget", "tiny", *args, timeout=900)
+    p = run_script("experiments/study.py", "--budget", "tiny", *args, timeout=900)
     for f in ("study.md", "study.json", "study.png"):
         assert (out / f).exists(), f
     res = json.load(open(out / "study.json"))

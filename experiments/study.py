@@ -1,8 +1,8 @@
 """The study: every comparison of the paper at CPU scale, trained and evaluated by one
 resumable command (Experiments: Tables 1, 2, 3, 5, 6, 7 and Figure 6).
 
-  python study.py                          # about 3 hours on 2 cores; results/study.md, study.json, study.png
-  python study.py --budget tiny            # the whole pipeline in a minute (the tests use it)
+  python experiments/study.py                 # about 3 hours on 2 cores: results/study.md, .json, .png
+  python experiments/study.py --budget tiny   # the whole pipeline in a minute (the tests use it)
 
 Each policy of a table cell is trained once (train.py's stages, called directly) and
 evaluated with evaluate.py's functions on held-out seeds; finished cells are skipped on
@@ -17,10 +17,11 @@ import time
 import numpy as np
 import torch
 
-import evaluate
-import train
-import wam
-import xarm_env
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # the repository root
+import evaluate  # noqa: E402  (after the path: run as python experiments/study.py)
+import train  # noqa: E402
+import wam  # noqa: E402
+import xarm_env  # noqa: E402
 
 # Step and episode budgets per study preset. "default" is sized for 3 hours on 2 cores
 # (the sizes in `STUDY_BUDGETS`); "tiny" is for the tests.

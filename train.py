@@ -69,11 +69,11 @@ class TrainConfig:
     stop_after: int = 0             # stop (checkpointed, resumable) once this step is reached; 0 = never
 
 
-DEFAULT_STEPS = {"default": {"tokenizer": 1200, "video": 500, "policy": 4000},
+DEFAULT_STEPS = {"default": {"tokenizer": 1200, "video": 500, "policy": 2500},
                  "tiny": {"tokenizer": 6, "video": 4, "policy": 6}}
-# The policy's joint attention learns to read the images only at the lower rate
-# (README, "Why the policies were blind").
-DEFAULT_LR = {"tokenizer": 1e-3, "video": 1e-3, "policy": 3e-4}
+# With the residual keypoint stem the policy fits faster at 1e-3 than at 3e-4 (one
+# task, 1500 steps: the block lifted in 70% of episodes against 35%).
+DEFAULT_LR = {"tokenizer": 1e-3, "video": 1e-3, "policy": 1e-3}
 
 
 def stage_lr(cfg):

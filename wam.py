@@ -190,32 +190,52 @@ class JointLayer(nn.Module):
 
 
 class ObservationStem(nn.Module):
-    """The clean current frame at full resolution: stride-2 convolutions down to the
-    frame_tokens grid (64x64 -> 4x4 = 16 tokens). The frozen 2x-pooled patches of z
-    leave a block 2-3 pixels wide, too little for cm-level control. The instruction
-    modulates every hidden feature map (FiLM, as in RT-1): which block is the named
-    one is decided where colours are still pixels, not after pooling into tokens."""
+    """The clean current frame at full resolution, as a small residual conv net: one
+    stage per width, each a stride-2 3x3 convolution and a residual stride-1 one
+    (GroupNorm, GELU), 64x64 -> 8x8 maps. Two kinds of tokens come out of it:
+      - grid^2 = 16 feature tokens (the last map pooled to the grid);
+      - one keypoint token: a spatial softmax over the last map gives `keypoints`
+        expected (x, y) image positions (Levine et al., 2016), with the map's mean.
+    A 4x4 token grid says which 16x16-pixel cell a block is in; the keypoints say
+    where in it, to a pixel. The frozen 2x-pooled patches of z leave a block 2-3
+    pixels wide, too little for cm-level control. The instruction modulates every
+    stage (FiLM, as in RT-1): which block is the named one is decided where colours
+    are still pixels, not after pooling into tokens."""
 
-    def __init__(self, dim, image_size, grid):
+    def __init__(self, dim, image_size, grid, widths=(32, 64, 128), keypoints=32):
         super().__init__()
-        n = int(round(math.log2(image_size // grid)))
-        chans = [3] + [min(dim, 32 * 2 ** i) for i in range(n - 1)] + [dim]
-        self.convs = nn.ModuleList(nn.Conv2d(chans[i], chans[i + 1], 3, 2, 1) for i in range(n))
-        self.films = nn.ModuleList(nn.Linear(dim, 2 * chans[i + 1]) for i in range(n - 1))
+        self.grid = grid
+        chans = (3,) + tuple(widths)
+        self.down = nn.ModuleList(nn.Conv2d(chans[i], chans[i + 1], 3, 2, 1) for i in range(len(widths)))
+        self.res = nn.ModuleList(nn.Conv2d(c, c, 3, 1, 1) for c in widths)
+        self.norm_down = nn.ModuleList(nn.GroupNorm(8, c) for c in widths)
+        self.norm_res = nn.ModuleList(nn.GroupNorm(8, c) for c in widths)
+        self.films = nn.ModuleList(nn.Linear(dim, 2 * c) for c in widths)
         for f in self.films:  # zero-init: starts as the plain stem
             nn.init.zeros_(f.weight)
             nn.init.zeros_(f.bias)
+        self.to_tokens = nn.Linear(widths[-1], dim)
+        self.keypoint_maps = nn.Conv2d(widths[-1], keypoints, 1)
+        self.to_keypoint_token = nn.Linear(2 * keypoints + widths[-1], dim)
+        side = image_size // 2 ** len(widths)
+        ys, xs = torch.meshgrid(torch.linspace(-1, 1, side), torch.linspace(-1, 1, side), indexing="ij")
+        self.register_buffer("coords", torch.stack([xs.flatten(), ys.flatten()], -1), persistent=False)  # (hw, 2)
 
-    def forward(self, x, lang=None):  # x (B, 3, H, W) in [0, 1], lang (B, D) -> (B, grid^2, D)
+    def forward(self, x, lang=None):
+        """x (B, 3, H, W) in [0, 1], lang (B, D) -> grid tokens (B, grid^2, D), keypoint token (B, 1, D)."""
         x = x * 2 - 1
-        for i, conv in enumerate(self.convs):
-            x = conv(x)
-            if i < len(self.films):
-                if lang is not None:
-                    gamma, beta = self.films[i](lang)[:, :, None, None].chunk(2, 1)  # (B, C, 1, 1) each
-                    x = x * (1 + gamma) + beta
-                x = F.gelu(x)
-        return x.flatten(2).transpose(1, 2)
+        for i in range(len(self.down)):
+            x = F.gelu(self.norm_down[i](self.down[i](x)))
+            h = self.norm_res[i](self.res[i](x))
+            if lang is not None:
+                gamma, beta = self.films[i](lang)[:, :, None, None].chunk(2, 1)  # (B, C, 1, 1) each
+                h = h * (1 + gamma) + beta
+            x = F.gelu(h) + x                                                     # (B, C, h, w)
+        grid = F.adaptive_avg_pool2d(x, self.grid).flatten(2).transpose(1, 2)     # (B, grid^2, C)
+        attn = self.keypoint_maps(x).flatten(2).softmax(-1)                       # (B, K, hw)
+        keypoints = (attn @ self.coords).flatten(1)                               # (B, 2K): expected (x, y)
+        kp = self.to_keypoint_token(torch.cat([keypoints, x.mean((2, 3))], 1))
+        return self.to_tokens(grid), kp[:, None]
 
 
 class FinalLayer(nn.Module):
@@ -245,6 +265,7 @@ class WorldActionModel(nn.Module):
         grid = int(math.isqrt(cfg.frame_tokens))
         self.video_obs_stem = nn.ModuleDict({c: ObservationStem(D, cfg.image_size, grid) for c in ("base", "wrist")})
         self.video_spatial_pos = nn.Parameter(torch.randn(1, cfg.frame_tokens, D) * 0.02)
+        self.keypoint_emb = nn.Parameter(torch.randn(2, D) * 0.02)  # base, wrist keypoint tokens
         self.video_frame_emb = nn.Parameter(torch.randn(2 + cfg.video_frames, D) * 0.02)  # base, wrist, futures
         self.video_out = FinalLayer(D, cfg.patch_dim)
         # Context: language (bag of words) and proprioception, as obs tokens and adaLN context.
@@ -287,11 +308,14 @@ class WorldActionModel(nn.Module):
         present = (words > 0).float().unsqueeze(-1)
         lang = (emb * present).sum(1) / present.sum(1).clamp(min=1)                    # (B, D)
         lang = torch.where(present.sum(1) > 0, lang, self.word_emb.weight[0].expand_as(lang))
-        toks = []
+        toks, keypoints = [], []
         for i, cam in enumerate(("base", "wrist")):
             if images.get(cam) is None:
                 continue
-            toks.append(self.video_obs_stem[cam](images[cam], lang) + self.video_spatial_pos + self.video_frame_emb[i])
+            grid, kp = self.video_obs_stem[cam](images[cam], lang)
+            toks.append(grid + self.video_spatial_pos + self.video_frame_emb[i])  # (B, 16, D)
+            keypoints.append(kp + self.keypoint_emb[i])                          # (B, 1, D)
+        toks += keypoints  # after the grids, so the base camera's grid is obs tokens 0-15
         if state is None or not self.cfg.use_proprio:
             prop = self.null_proprio.expand(words.shape[0], -1)
         else:

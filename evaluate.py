@@ -474,14 +474,18 @@ def action_probe(episodes, features, stride, ridge=1.0, fit_fraction=0.8):
         by_task.setdefault(str(ep["task"][0]), []).append(ep)
     split = {"fit": ([], [], []), "test": ([], [], [])}
     for eps in by_task.values():
-        n_fit = int(round(fit_fraction * len(eps)))
+        n_fit = max(1, min(len(eps) - 1, int(round(fit_fraction * len(eps)))))  # >= 1 held out where 2 exist
         for i, ep in enumerate(eps):
             x, ts = features(ep)
+            if len(ts) == 0:  # shorter than one transition
+                continue
             moved = np.stack([ep["action"][t:t + stride, :4].sum(0) for t in ts])      # (n, 4)
             grip = ep["observation.state"][:, 16]                                      # the gripper command
             change = np.sign(np.round(grip[ts + stride] - grip[ts], 3)).astype(int) + 1  # 0 opens, 1 no, 2 closes
             for store, v in zip(split["fit" if i < n_fit else "test"], (x, moved, change)):
                 store.append(v)
+    if not split["fit"][0] or not split["test"][0]:
+        raise ValueError("the action probe needs at least two demos of a task, one to fit and one to score")
     (xf, yf, cf), (xt, yt, ct) = [[np.concatenate(v) for v in split[k]] for k in ("fit", "test")]
     mu, sd = xf.mean(0), xf.std(0) + 1e-6
     xf, xt = (xf - mu) / sd, (xt - mu) / sd

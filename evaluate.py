@@ -442,11 +442,11 @@ PROBE_EVERY = 2  # a transition starting at every 2nd control step (neighbours a
 
 
 def probe_clips(ep, stride, frames_per_clip):
-    """The clips o_t, o_{t+s}, ... of an episode for every probed t (as train.latent_targets
-    builds them, clamped at the end), and those t: only transitions inside the episode."""
+    """The clips o_t, o_{t+s}, ... of an episode for every probed t (those the policy's
+    latent targets are made of), and those t: only transitions inside the episode."""
     T = len(ep["action"])
     ts = np.arange(0, T - stride, PROBE_EVERY)
-    idx = np.minimum(ts[:, None] + stride * np.arange(frames_per_clip)[None], T - 1)
+    idx = train.clip_index(ts, stride, frames_per_clip, T)
     frames = torch.as_tensor(ep["observation.images.base"]).permute(0, 3, 1, 2).float() / 255
     return frames[torch.as_tensor(idx)], ts                                            # (n, F, 3, H, W)
 

@@ -601,6 +601,11 @@ def select_demos(episodes, fraction):
 
 
 @torch.no_grad()
+def clip_index(starts, stride, frames, T):
+    """Frame indices (n, frames) of the clips o_t, o_{t+s}, ... for each start t, clamped at T - 1."""
+    return np.minimum(np.asarray(starts)[:, None] + stride * np.arange(frames)[None], T - 1)
+
+
 def latent_targets(tokenizer, episodes, wcfg, batch=256):
     """l_{t+1:t+H} for every step: the frozen tokenizer's codebook embeddings of the
     clip o_t, o_{t+s}, ..., o_{t+H} (clamped at the episode's end)."""
@@ -609,7 +614,7 @@ def latent_targets(tokenizer, episodes, wcfg, batch=256):
     for ep in episodes:
         frames = torch.as_tensor(ep["observation.images.base"]).permute(0, 3, 1, 2).float() / 255
         T = len(ep["action"])
-        idx = np.minimum(np.arange(T)[:, None] + s * np.arange(F_ + 1)[None], len(frames) - 1)
+        idx = clip_index(np.arange(T), s, F_ + 1, len(frames))
         lat = [tokenizer.encode(frames[torch.as_tensor(idx[i:i + batch])])[1] for i in range(0, T, batch)]
         out.append(torch.cat(lat).numpy())                                            # (T, F, L, d_q)
     return out

@@ -263,13 +263,15 @@ def bar_chart(agg, path):
 # ----------------------------------------------------------------------------
 # Latency (Table 6)
 # ----------------------------------------------------------------------------
-def measure_latency(fns, n=30, warmup=5):
-    """Median wall time (ms) of each callable, calls interleaved round-robin after warm-up."""
+def measure_latency(fns, n=30, warmup=5, sync=lambda: None):
+    """Median wall time (ms) of each callable, calls interleaved round-robin after warm-up
+    (which also absorbs torch.compile's first calls); sync() waits for a GPU."""
     times = {k: [] for k in fns}
     for i in range(warmup + n):
         for k, fn in fns.items():
             t0 = time.perf_counter()
             fn()
+            sync()
             dt = time.perf_counter() - t0
             if i >= warmup:
                 times[k].append(dt)
@@ -291,27 +293,35 @@ def chunk_flops(fn):
     return counter.get_total_flops()
 
 
-def latency(runs, n=30):
-    """End to end (observation in, action chunk out) at the default config; random
-    weights where no checkpoint exists: latency does not depend on the weights."""
+def latency(runs, n=30, batch=1, device="cpu", compile=False):
+    """End to end (observation in, action chunk out) at the default config, for `batch`
+    environments at once; random weights where no checkpoint exists: latency does not
+    depend on the weights. compile: torch.compile each model's denoising step (the
+    same computation, fused into fewer kernels; its compile time is not counted)."""
     env = xarm_env.make_env("pick_place")
     obs, _ = env.reset(seed=xarm_env.EVAL_SEED_OFFSET)
     env.close()
+    instruction = obs["instruction"]
+    obs = {k: np.stack([obs[k]] * batch) for k in ("base", "wrist", "state")}
     vocab = train.instruction_vocabulary()
     fns, source = {}, {}
     for mode in wam.MODES:
         path = os.path.join(runs, mode, "ckpt.pt")
         if os.path.exists(path):
-            model, _ = train.load_policy(path)
+            model, _ = train.load_policy(path, device)
             source[mode] = path
         else:
             _, wcfg = train.model_configs(train.TrainConfig(mode=mode), vocab)
             torch.manual_seed(0)
-            model = wam.WorldActionModel(wcfg).eval()
+            model = wam.WorldActionModel(wcfg).to(device).eval()
             source[mode] = "random init"
-        fns[mode] = (lambda m: (lambda: m.predict_action_chunk(obs, obs["instruction"])))(model)
-    res = {f"{m}_ms": v for m, v in measure_latency(fns, n=n).items()}
-    res.update({f"{m}_gflop": chunk_flops(fn) / 1e9 for m, fn in fns.items()})
+        if compile:
+            model.denoise_step = torch.compile(model.denoise_step, dynamic=False)
+        fns[mode] = (lambda m: (lambda: m.predict_action_chunk(obs, instruction)))(model)
+    sync = torch.cuda.synchronize if str(device).startswith("cuda") else (lambda: None)
+    res = {f"{m}_ms": v for m, v in measure_latency(fns, n=n, sync=sync).items()}
+    if not compile:  # FlopCounterMode does not see inside a compiled graph
+        res.update({f"{m}_gflop": chunk_flops(fn) / 1e9 for m, fn in fns.items()})
     return res, source
 
 
@@ -406,8 +416,9 @@ def tokenizer_metrics(path, data="data", batches=8):
     model = train.load_tokenizer(path)
     state = train.load_checkpoint(path)
     trained = json.loads(state.get("sources", "{}"))
+    episodes = xarm_env.load_dataset(os.path.join(data, "robot"))  # read once: the val clips and the probe
     sources = train.load_sources(os.path.join(data, "robot"), os.path.join(data, "ego"), split="val",
-                               use_ego="ego" in trained)
+                                 use_ego="ego" in trained, robot_episodes=episodes)
     for s in sources:  # the strides and weights the tokenizer was trained with
         if s.name in trained:
             s.stride, s.weight = trained[s.name]["stride"], trained[s.name]["weight"]
@@ -421,7 +432,6 @@ def tokenizer_metrics(path, data="data", batches=8):
         torch.manual_seed(0)
         one = tok.ClipSampler([dataclasses.replace(s, weight=1.0)], model.cfg.clip_frames, seed=123)
         res["sources"][s.name] = tok.evaluate_tokenizer(model, one, batches=batches)
-    episodes = xarm_env.load_dataset(os.path.join(data, "robot"))
     torch.manual_seed(0)  # the untrained baseline: the same architecture at its initialisation
     untrained = tok.LatentActionTokenizer(model.cfg).eval()
     for key, feats in (("action_probe", lambda e: probe_features(model, e)),
@@ -520,13 +530,26 @@ def tokenizer_table(a, out):
 
 
 def table6(a, out):
-    res, source = latency(a.runs, a.latency_chunks)
-    print("| mode | latency per chunk (ms) | GFLOP per chunk | weights |\n|---|---|---|---|")
-    for m in wam.MODES:
-        print(f"| {m} | {res[m + '_ms']:.1f} | {res[m + '_gflop']:.3f} | {source[m]} |")
-    for unit, name in (("ms", "time"), ("gflop", "compute")):
-        print(f"{name}: LAWA/Joint = {res['lawa_' + unit] / res['joint_' + unit]:.3f} (paper 0.571), "
-              f"LAWA/Fast = {res['lawa_' + unit] / res['fast_' + unit]:.3f} (paper 1.72)")
+    """Per-chunk latency at batch 1 and at --latency-batch, eager (and compiled with --compile)."""
+    res, rows = {}, []
+    for batch in sorted({1, a.latency_batch}):
+        for compiled in ((False, True) if a.compile else (False,)):
+            key = f"b{batch}" + ("_compiled" if compiled else "")
+            res[key], source = latency(a.runs, a.latency_chunks, batch, a.device, compiled)
+            rows.append(key)
+    print(f"| setting ({a.device}) | fast ms | joint ms | lawa ms | LAWA/Joint (paper 0.571) | LAWA/Fast (paper 1.72) |"
+          "\n|---|---|---|---|---|---|")
+    for key in rows:
+        r = res[key]
+        r["lawa_joint"], r["lawa_fast"] = r["lawa_ms"] / r["joint_ms"], r["lawa_ms"] / r["fast_ms"]
+        print(f"| {key} | {r['fast_ms']:.1f} | {r['joint_ms']:.1f} | {r['lawa_ms']:.1f} | {r['lawa_joint']:.3f} | "
+              f"{r['lawa_fast']:.3f} |")
+    for key in rows:
+        if "fast_gflop" in res[key]:
+            r = res[key]
+            print(f"compute, {key}: GFLOP fast {r['fast_gflop']:.3f}, joint {r['joint_gflop']:.3f}, lawa {r['lawa_gflop']:.3f};"
+                  f" LAWA/Joint {r['lawa_gflop'] / r['joint_gflop']:.3f}, LAWA/Fast {r['lawa_gflop'] / r['fast_gflop']:.3f}")
+    print("weights: " + ", ".join(f"{m} {s}" for m, s in source.items()))
     train.write_json(os.path.join(out, "latency.json"), res)
     return res
 
@@ -636,6 +659,9 @@ def main(argv=None):
     p.add_argument("--seed", type=int, default=xarm_env.EVAL_SEED_OFFSET, help="first evaluation seed")
     p.add_argument("--latency", action="store_true", help="Table 6: per-chunk latency of the three modes")
     p.add_argument("--latency-chunks", type=int, default=30, help="timed chunks per mode")
+    p.add_argument("--latency-batch", type=int, default=8, help="with --latency: a second row at this batch size")
+    p.add_argument("--compile", action="store_true", help="with --latency: also time torch.compile'd denoising steps")
+    p.add_argument("--device", default="cpu", help="torch device for --latency (cpu, cuda)")
     p.add_argument("--perturb", default="", help="Table 2: comma-separated perturbations or 'all'")
     p.add_argument("--severity", type=float, default=1.0, help="perturbation severity in [0, 1]")
     p.add_argument("--latent-intervention", default="", choices=["", "gaussian", "shuffle"],

@@ -357,16 +357,17 @@ def ensure_data(cfg):
 
 
 def load_sources(robot_dir="data/robot", ego_dir="data/ego", video_dirs=(), split="train", val_fraction=0.1,
-                 ego_fraction=1.0, use_ego=True, camera="base"):
+                 ego_fraction=1.0, use_ego=True, camera="base", robot_episodes=None):
     """Robot base-camera video (with manipulator masks), egocentric clips (hand masks)
-    and real-video folders as sources; the last `val_fraction` of each is held out."""
+    and real-video folders as sources; the last `val_fraction` of each is held out.
+    `robot_episodes`: the robot demos already loaded from robot_dir (read once)."""
     sources = []
 
     def split_eps(items):
         n_val = max(1, int(round(len(items) * val_fraction))) if len(items) > 1 else 0
         return items[:len(items) - n_val] if split == "train" else items[len(items) - n_val:]
 
-    robot = split_eps(xarm_env.load_dataset(robot_dir))
+    robot = split_eps(robot_episodes if robot_episodes is not None else xarm_env.load_dataset(robot_dir))
     sources.append(tok.Source("robot", [e[f"observation.images.{camera}"] for e in robot],
                               [e[f"observation.masks.{camera}"] for e in robot], is_robot=True))
     if use_ego and ego_dir and ego_fraction > 0:

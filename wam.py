@@ -459,21 +459,13 @@ class WorldActionModel(nn.Module):
             y["action"], steps = torch.zeros(shapes["action"], device=dev), 1
         weights = None
         for i in range(steps):
-            tau = 1.0 - i / steps
             visible = dict(y)
             if latent_hook is not None and "latent" in visible:
                 visible["latent"] = latent_hook(visible["latent"])
-            segments = [(b, self.branch_tokens(b, visible[b])) for b in branches]
-            taus = {b: torch.full((B,), tau, device=dev) for b in branches}
             last = need_weights and i == steps - 1
-            if use_cache:
-                out, conds, _, w = self.run(segments, cache["ctx"], taus, cache=cache, need_weights=last)
-            else:
-                out, conds, _, w = self.run([("obs", cache["obs"])] + segments, cache["ctx"], taus,
-                                            need_weights=last)
+            v, w = self.denoise_step(visible, cache, torch.full((B,), 1.0 - i / steps, device=dev), use_cache, last)
             weights = w if last else weights
-            for b in branches:
-                y[b] = y[b] - (1.0 / steps) * self.branch_output(b, out[b], conds[b])  # Euler: dtau = -1/steps
+            y = {b: y[b] - (1.0 / steps) * v[b] for b in branches}  # Euler: dtau = -1/steps
         result = dict(y)
         if "latent" in result:  # back to codebook units; no nearest-code projection
             result["latent"] = (result["latent"] * self.latent_std + self.latent_mean).view(
@@ -482,6 +474,18 @@ class WorldActionModel(nn.Module):
             result["attention"] = weights
             result["n_obs"] = cache["n_obs"]
         return result
+
+    def denoise_step(self, y, cache, tau, use_cache=True, need_weights=False):
+        """The velocities v_hat of the noisy branches y {branch: y_tau} at flow time tau (B,),
+        given encode_observation's cache; and the last layer's attention if asked."""
+        segments = [(b, self.branch_tokens(b, x)) for b, x in y.items()]
+        taus = {b: tau for b in y}
+        if use_cache:
+            out, conds, _, w = self.run(segments, cache["ctx"], taus, cache=cache, need_weights=need_weights)
+        else:  # the obs tokens recomputed with the rest: what the cache must equal
+            out, conds, _, w = self.run([("obs", cache["obs"])] + segments, cache["ctx"], taus,
+                                        need_weights=need_weights)
+        return {b: self.branch_output(b, out[b], conds[b]) for b in y}, w
 
     def preprocess(self, obs, instruction):
         """Env observation(s) -> model inputs. obs: dict with base, wrist uint8

@@ -359,7 +359,7 @@ class Perturbation:
         """camera: the base camera orbits its target (up to 35 deg azimuth, 12 deg
         elevation); light: intensity, colour and direction; background: table and wall
         colours. Applied on the env's model after reset restored its defaults."""
-        m, sev, base = env.model, self.severity, env._defaults
+        m, sev, base = env.model, self.severity, env.scene_defaults
         if self.name == "camera":
             az = prng.choice([-1, 1]) * math.radians(35) * sev
             el = math.radians(12) * sev * prng.choice([-1, 1])
@@ -589,6 +589,11 @@ class XArmEnv(gym.Env):
 
     # ---------------- observation ----------------
     # What the state shows, and what the experts read (never the private fields).
+    @property
+    def scene_defaults(self):
+        """The model's unperturbed camera, light and colour arrays, restored at every reset."""
+        return self._defaults
+
     @property
     def tcp_pos(self):
         """Measured tool centre point (3,) m."""

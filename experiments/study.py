@@ -7,6 +7,12 @@ resumable command (Experiments: Tables 1, 2, 3, 5, 6, 7 and Figure 6).
 Each policy of a table cell is trained once (train.py's stages, called directly) and
 evaluated with evaluate.py's functions on held-out seeds; finished cells are skipped on
 a rerun, so an interrupted study resumes where it stopped.
+
+Its budget is smaller than a single default run's: 3 seeds x 2 data fractions x 3 modes
+of 700 policy steps each (the default `python train.py` trains 2500), so its cells
+compare the modes with each other at that budget; Table 1 in the README is the default
+run. "About 3 hours" was measured on an earlier machine about 2.5x faster than the
+latest one (the README's training budget).
 """
 import argparse
 import json

@@ -67,13 +67,18 @@ def test_success_table_outputs_and_determinism(tiny_runs, tmp_path):
 
 
 def test_latency_option():
-    p = run_script("evaluate.py", "--latency", "--latency-chunks", "5", "--runs", "/nonexistent", "--json",
-                   "--out", "/tmp/lawa_latency_test")
+    p = run_script("evaluate.py", "--latency", "--latency-chunks", "5", "--latency-batch", "2", "--runs",
+                   "/nonexistent", "--json", "--out", "/tmp/lawa_latency_test")
     res = _last_json(p)
-    assert set(res) == {f"{m}_{u}" for m in ("fast", "joint", "lawa") for u in ("ms", "gflop")}
-    assert all(v > 0 for v in res.values())
+    assert set(res) == {"b1", "b2"}
+    keys = {f"{m}_{u}" for m in ("fast", "joint", "lawa") for u in ("ms", "gflop")} | {"lawa_joint", "lawa_fast"}
+    assert set(res["b1"]) == keys and all(v > 0 for v in res["b1"].values())
+    for m in ("fast", "joint", "lawa"):  # two environments at once: twice the compute of one
+        assert res["b2"][f"{m}_gflop"] == pytest.approx(2 * res["b1"][f"{m}_gflop"], rel=1e-6)
     # Compute does not depend on the machine: imagining latents costs less than imagining video.
-    assert res["fast_gflop"] < res["lawa_gflop"] < res["joint_gflop"]
+    r = res["b1"]
+    assert r["fast_gflop"] < r["lawa_gflop"] < r["joint_gflop"]
+    assert r["lawa_joint"] == pytest.approx(r["lawa_ms"] / r["joint_ms"])
 
 
 def test_perturb_and_interventions(tiny_runs, tmp_path):

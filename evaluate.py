@@ -293,10 +293,10 @@ def chunk_flops(fn):
     return counter.get_total_flops()
 
 
-def latency(runs, n=30, batch=1, device="cpu", compile=False):
+def latency(runs, n=30, batch=1, device="cpu", compiled=False):
     """End to end (observation in, action chunk out) at the default config, for `batch`
     environments at once; random weights where no checkpoint exists: latency does not
-    depend on the weights. compile: torch.compile each model's denoising step (the
+    depend on the weights. compiled: torch.compile each model's denoising step (the
     same computation, fused into fewer kernels; its compile time is not counted)."""
     env = xarm_env.make_env("pick_place")
     obs, _ = env.reset(seed=xarm_env.EVAL_SEED_OFFSET)
@@ -304,7 +304,7 @@ def latency(runs, n=30, batch=1, device="cpu", compile=False):
     instruction = obs["instruction"]
     obs = {k: np.stack([obs[k]] * batch) for k in ("base", "wrist", "state")}
     vocab = train.instruction_vocabulary()
-    fns, source = {}, {}
+    fns, source, models = {}, {}, {}
     for mode in wam.MODES:
         path = os.path.join(runs, mode, "ckpt.pt")
         if os.path.exists(path):
@@ -315,14 +315,31 @@ def latency(runs, n=30, batch=1, device="cpu", compile=False):
             torch.manual_seed(0)
             model = wam.WorldActionModel(wcfg).to(device).eval()
             source[mode] = "random init"
-        if compile:
+        if compiled:
             model.denoise_step = torch.compile(model.denoise_step, dynamic=False)
+        models[mode] = model
         fns[mode] = (lambda m: (lambda: m.predict_action_chunk(obs, instruction)))(model)
     sync = torch.cuda.synchronize if str(device).startswith("cuda") else (lambda: None)
     res = {f"{m}_ms": v for m, v in measure_latency(fns, n=n, sync=sync).items()}
-    if not compile:  # FlopCounterMode does not see inside a compiled graph
+    # Where the time goes: o_t is encoded once per chunk (its K/V cached), then every
+    # denoising step runs the branches' tokens through the joint layers.
+    encode = {m: (lambda m, x: (lambda: m.encode_observation(*x)))(mdl, mdl.preprocess(obs, instruction))
+              for m, mdl in models.items()}
+    for m, v in measure_latency(encode, n=n, sync=sync).items():
+        res[f"{m}_obs_ms"] = v
+        res[f"{m}_step_ms"] = (res[f"{m}_ms"] - v) / models[m].cfg.denoise_steps
+    if not compiled:  # FlopCounterMode does not see inside a compiled graph
         res.update({f"{m}_gflop": chunk_flops(fn) / 1e9 for m, fn in fns.items()})
+        for m, fn in fns.items():  # torch operators launched from Python: each pays the per-call overhead
+            res[f"{m}_step_ops"] = (operator_calls(fn) - operator_calls(encode[m])) / models[m].cfg.denoise_steps
     return res, source
+
+
+def operator_calls(fn):
+    """Top-level torch operators one call of fn dispatches (what per-operation overhead multiplies)."""
+    with torch.profiler.profile(activities=[torch.profiler.ProfilerActivity.CPU]) as prof:
+        fn()
+    return sum(1 for e in prof.events() if e.cpu_parent is None and e.name.startswith("aten::"))
 
 
 # ----------------------------------------------------------------------------
@@ -535,7 +552,14 @@ def table6(a, out):
     for batch in sorted({1, a.latency_batch}):
         for compiled in ((False, True) if a.compile else (False,)):
             key = f"b{batch}" + ("_compiled" if compiled else "")
-            res[key], source = latency(a.runs, a.latency_chunks, batch, a.device, compiled)
+            try:
+                res[key], source = latency(a.runs, a.latency_chunks, batch, a.device, compiled)
+            except Exception as e:  # torch.compile needs a working C++ toolchain; the eager rows stand alone
+                if not compiled:
+                    raise
+                print(f"warning: torch.compile failed ({type(e).__name__}: {str(e).splitlines()[0][:200]}); "
+                      f"no compiled row", file=sys.stderr)
+                continue
             rows.append(key)
     print(f"| setting ({a.device}) | fast ms | joint ms | lawa ms | LAWA/Joint (paper 0.571) | LAWA/Fast (paper 1.72) |"
           "\n|---|---|---|---|---|---|")
@@ -544,6 +568,12 @@ def table6(a, out):
         r["lawa_joint"], r["lawa_fast"] = r["lawa_ms"] / r["joint_ms"], r["lawa_ms"] / r["fast_ms"]
         print(f"| {key} | {r['fast_ms']:.1f} | {r['joint_ms']:.1f} | {r['lawa_ms']:.1f} | {r['lawa_joint']:.3f} | "
               f"{r['lawa_fast']:.3f} |")
+    print("| setting | mode | o_t encoding ms | ms per denoising step | operators per step |\n|---|---|---|---|---|")
+    for key in rows:
+        for m in wam.MODES:
+            r = res[key]
+            ops = f"{r[m + '_step_ops']:.0f}" if m + "_step_ops" in r else "(compiled)"
+            print(f"| {key} | {m} | {r[m + '_obs_ms']:.1f} | {r[m + '_step_ms']:.2f} | {ops} |")
     for key in rows:
         if "fast_gflop" in res[key]:
             r = res[key]

@@ -71,8 +71,12 @@ def test_latency_option():
                    "/nonexistent", "--json", "--out", "/tmp/lawa_latency_test")
     res = _last_json(p)
     assert set(res) == {"b1", "b2"}
-    keys = {f"{m}_{u}" for m in ("fast", "joint", "lawa") for u in ("ms", "gflop")} | {"lawa_joint", "lawa_fast"}
-    assert set(res["b1"]) == keys and all(v > 0 for v in res["b1"].values())
+    keys = {f"{m}_{u}" for m in ("fast", "joint", "lawa") for u in ("ms", "gflop", "obs_ms", "step_ms", "step_ops")}
+    assert set(res["b1"]) == keys | {"lawa_joint", "lawa_fast"}
+    assert all(res["b1"][k] > 0 for k in keys - {f"{m}_step_ms" for m in ("fast", "joint", "lawa")})
+    # Operators per denoising step: two experts per layer (joint, lawa) launch more than one (fast).
+    assert res["b1"]["fast_step_ops"] < res["b1"]["lawa_step_ops"] and res["b1"]["fast_step_ops"] < res["b1"]["joint_step_ops"]
+    assert res["b2"]["lawa_step_ops"] == res["b1"]["lawa_step_ops"]  # the batch does not change the operators
     for m in ("fast", "joint", "lawa"):  # two environments at once: twice the compute of one
         assert res["b2"][f"{m}_gflop"] == pytest.approx(2 * res["b1"][f"{m}_gflop"], rel=1e-6)
     # Compute does not depend on the machine: imagining latents costs less than imagining video.

@@ -99,6 +99,18 @@ def test_cached_equals_uncached():
         assert a["action"].abs().max() > 0
 
 
+def test_compiled_denoising_step_computes_the_same():
+    """evaluate.py --latency --compile times torch.compile'd denoising steps: the speed-up
+    must not change the sampled chunk (to 1e-5, as cached against uncached)."""
+    images, words, state = inputs(B=1)
+    m = model("lawa", layers=1)
+    eager = m.sample(images, words, state, generator=torch.Generator().manual_seed(1))
+    m.denoise_step = torch.compile(m.denoise_step, dynamic=False)
+    compiled = m.sample(images, words, state, generator=torch.Generator().manual_seed(1))
+    for k in eager:
+        assert (eager[k] - compiled[k]).abs().max() < 1e-5, k
+
+
 def test_predict_action_chunk_api_and_hooks():
     m = model("lawa")
     obs = {"base": np.zeros((64, 64, 3), np.uint8), "wrist": np.zeros((64, 64, 3), np.uint8),

@@ -1,5 +1,7 @@
 """wam.py: the structured mask, information flow, caching, flow matching."""
 
+import shutil
+
 import numpy as np
 import pytest
 import torch
@@ -99,6 +101,7 @@ def test_cached_equals_uncached():
         assert a["action"].abs().max() > 0
 
 
+@pytest.mark.skipif(not (shutil.which("g++") or shutil.which("c++")), reason="torch.compile on CPU needs a C++ compiler")
 def test_compiled_denoising_step_computes_the_same():
     """evaluate.py --latency --compile times torch.compile'd denoising steps: the speed-up
     must not change the sampled chunk (to 1e-5, as cached against uncached)."""

@@ -601,12 +601,12 @@ def select_demos(episodes, fraction):
     return [ep for eps in by_task.values() for ep in eps[:max(1, int(round(len(eps) * fraction)))]]
 
 
-@torch.no_grad()
 def clip_index(starts, stride, frames, T):
     """Frame indices (n, frames) of the clips o_t, o_{t+s}, ... for each start t, clamped at T - 1."""
     return np.minimum(np.asarray(starts)[:, None] + stride * np.arange(frames)[None], T - 1)
 
 
+@torch.no_grad()
 def latent_targets(tokenizer, episodes, wcfg, batch=256):
     """l_{t+1:t+H} for every step: the frozen tokenizer's codebook embeddings of the
     clip o_t, o_{t+s}, ..., o_{t+H} (clamped at the episode's end)."""

@@ -325,13 +325,14 @@ def latency(runs, n=30, batch=1, device="cpu", compiled=False):
     # denoising step runs the branches' tokens through the joint layers.
     encode = {m: (lambda m, x: (lambda: m.encode_observation(*x)))(mdl, mdl.preprocess(obs, instruction))
               for m, mdl in models.items()}
+    steps = {m: 1 if mdl.cfg.action_regression else mdl.cfg.denoise_steps for m, mdl in models.items()}
     for m, v in measure_latency(encode, n=n, sync=sync).items():
         res[f"{m}_obs_ms"] = v
-        res[f"{m}_step_ms"] = (res[f"{m}_ms"] - v) / models[m].cfg.denoise_steps
+        res[f"{m}_step_ms"] = (res[f"{m}_ms"] - v) / steps[m]
     if not compiled:  # FlopCounterMode does not see inside a compiled graph
         res.update({f"{m}_gflop": chunk_flops(fn) / 1e9 for m, fn in fns.items()})
         for m, fn in fns.items():  # torch operators launched from Python: each pays the per-call overhead
-            res[f"{m}_step_ops"] = (operator_calls(fn) - operator_calls(encode[m])) / models[m].cfg.denoise_steps
+            res[f"{m}_step_ops"] = (operator_calls(fn) - operator_calls(encode[m])) / steps[m]
     return res, source
 
 

@@ -59,6 +59,7 @@ class TrainConfig:
     no_video_pretrain: bool = False  # start the policy's video expert from scratch
     tau_shift: float = wam.WAMConfig.tau_shift_action  # flow-time shift of the latent and action branches (1 = uniform tau)
     lambda_video: float = wam.WAMConfig.lambda_video  # Eq. (4) weight of the video loss (0: the plain-policy yardstick)
+    lambda_latent: float = wam.WAMConfig.lambda_latent  # Eq. (4) weight of the latent loss (lawa)
     action_regression: bool = False  # yardstick: regress the action chunk (MSE) instead of flow matching
     proprio: bool = False           # the policy also sees the robot state (off: images and language only)
     log_every: int = 25             # steps between metrics.jsonl rows
@@ -96,6 +97,7 @@ def model_configs(cfg, vocab):
                             perceptual=cfg.perceptual)
     w = wam.WAMConfig(mode=cfg.mode, vocab=vocab, state_dim=xarm_env.STATE_DIM,
                       tau_shift_latent=cfg.tau_shift, tau_shift_action=cfg.tau_shift, lambda_video=cfg.lambda_video,
+                      lambda_latent=cfg.lambda_latent,
                       action_regression=cfg.action_regression, use_proprio=cfg.proprio)
     if cfg.preset == "tiny":
         t = dataclasses.replace(t, dim=32, heads=2, decoder_layers=1, mask_dim=32)
@@ -724,6 +726,7 @@ def parse_config(argv=None):
               (cfg.lr >= 0, f"--lr must be >= 0 (0 = the stage's default), got {cfg.lr}"),
               (cfg.tau_shift > 0, f"--tau-shift must be > 0, got {cfg.tau_shift}"),
               (cfg.lambda_video >= 0, f"--lambda-video must be >= 0, got {cfg.lambda_video}"),
+              (cfg.lambda_latent >= 0, f"--lambda-latent must be >= 0, got {cfg.lambda_latent}"),
               (cfg.device == "cpu" or torch.cuda.is_available(), f"--device {cfg.device} asked for, but CUDA is not available")]
     for ok, msg in checks:
         if not ok:

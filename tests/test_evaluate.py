@@ -5,6 +5,7 @@ import time
 
 import numpy as np
 import pytest
+import torch
 
 import evaluate
 from experiments import study
@@ -110,6 +111,29 @@ def test_imagine_and_tokenizer(tiny_runs, tiny_data, tmp_path):
     probe = {f"action_probe{k}_{m}" for k in ("", "_untrained", "_pixels") for m in ("r2", "r2_xyz", "gripper_acc")}
     assert keys | probe | {"sources", "action_probe_gripper_majority"} == set(res)
     assert all(keys == set(r) for r in res["sources"].values()) and set(res["sources"]) == {"robot", "ego"}
+
+
+def test_latent_use_diagnostic(tiny_runs, tmp_path):
+    """experiments/latent_use.py: its `imagined` variant is exactly LAWA's own sample, the
+    other variants change the chunk, and the script writes one row per task."""
+    import train
+    from experiments import latent_use
+    lawa, state = train.load_policy(str(tiny_runs / "lawa" / "ckpt.pt"))
+    eps, picks = latent_use.expert_samples("drawer", 1, lawa.cfg.horizon)
+    images, words, st, target = latent_use.batch_inputs(lawa, eps, picks[:4])
+    cache = lawa.encode_observation(images, words, st)
+    own = lawa.sample(images, words, st, generator=torch.Generator().manual_seed(3))["action"]
+    latent = torch.randn(4, lawa.cfg.video_frames * lawa.cfg.latent_tokens, lawa.cfg.code_dim)
+    runs = {v: latent_use.lawa_actions(lawa, cache, v, latent, torch.Generator().manual_seed(3))
+            for v in latent_use.VARIANTS}
+    assert torch.allclose(runs["imagined"], own, atol=1e-6)
+    assert all(not torch.allclose(runs[v], own, atol=1e-4) for v in latent_use.VARIANTS if v != "imagined")
+    assert target.shape == own.shape
+    run_script("experiments/latent_use.py", "--runs", str(tiny_runs), "--tasks", "drawer", "--episodes", "1",
+               "--samples", "1", "--out", str(tmp_path))
+    res = json.load(open(tmp_path / "latent_use.json"))
+    assert set(res) == {"drawer"}
+    assert {"fast", "joint"} | {f"lawa_{v}" for v in latent_use.VARIANTS} <= set(res["drawer"])
 
 
 def _probe_episodes(n=20, T=30, seed=0):

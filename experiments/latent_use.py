@@ -1,0 +1,180 @@
+"""Does LAWA's action expert use its latent intention? An open-loop diagnostic beside
+Table 5 (Experiments, "Inference-time latent-action perturbation").
+
+  python experiments/latent_use.py --runs runs          # about 1 minute on 2 cores
+
+Table 5 perturbs the latents during whole rollouts, where a success rate hides how
+much the actions moved. Here the expert replays held-out layouts (seeds from
+EVAL_SEED_OFFSET + 7000, with the demos' action noise), and each policy's first
+chunk at every third step is compared with the expert's next H actions (mean squared
+error of dx, dy, dz, averaged over --samples draws of the flow noise). LAWA's action
+expert is run with five model-visible latent states:
+
+  imagined   the paper's inference: latents and actions denoised together
+  oracle     the frozen tokenizer's latents of the true future clip, noised to the
+             current tau as in training (an upper bound on what an intention gives)
+  shuffled   the oracle latents of another sample of the batch (a wrong intention)
+  noise      pure noise held at tau = 1 (no intention: how the action expert does alone)
+  sequential latents denoised first, then actions beside the clean imagined latents
+
+If `oracle` is far below `noise`, the intention carries information the actions use;
+if `imagined` sits at `noise`, the imagined latents add nothing. Fast-WAM and
+Joint-WAM (where present) give the yardstick of the same samples.
+"""
+import argparse
+import json
+import os
+import sys
+
+import numpy as np
+import torch
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # the repository root
+import train  # noqa: E402  (after the path: run as python experiments/latent_use.py)
+import wam  # noqa: E402
+import xarm_env  # noqa: E402
+
+VARIANTS = ("imagined", "oracle", "shuffled", "noise", "sequential")
+FIRST_SEED = xarm_env.EVAL_SEED_OFFSET + 7000  # held-out layouts, apart from evaluate.py's first seeds
+
+
+def expert_samples(task, episodes, horizon, every=3, noise=0.1):
+    """Expert episodes on held-out layouts -> one episode dict per layout, and the
+    (episode, t) pairs whose next `horizon` actions exist."""
+    env = xarm_env.make_env(task)
+    eps, picks = [], []
+    for i in range(episodes):
+        _, _, fr = xarm_env.run_expert(env, FIRST_SEED + i, noise=noise, record=True)
+        eps.append({"observation.images.base": np.stack(fr["base"]), "observation.images.wrist": np.stack(fr["wrist"]),
+                    "observation.state": np.stack(fr["state"]), "action": np.stack(fr["action"]),
+                    "instruction": env.instruction})
+        picks += [(len(eps) - 1, t) for t in range(0, len(fr["action"]) - horizon + 1, every)]
+    env.close()
+    return eps, picks
+
+
+@torch.no_grad()
+def lawa_actions(model, cache, variant, latent, generator):
+    """LAWA's sampled action chunk (B, H, A) with the given model-visible latent state.
+    latent: the normalised oracle latents (B, F*L, d_q) for oracle / shuffled."""
+    cfg = model.cfg
+    B, S = cache["ctx"].shape[0], cfg.denoise_steps
+    # Drawn in wam.sample's order, so that `imagined` is exactly the policy's own sample.
+    y_l = torch.randn(B, cfg.video_frames * cfg.latent_tokens, cfg.code_dim, generator=generator)
+    y_a = torch.randn(B, cfg.horizon, cfg.action_dim, generator=generator)
+    eps = torch.randn(y_l.shape, generator=generator)
+    ones, zeros = torch.ones(B), torch.zeros(B)
+
+    def velocity(y, taus):  # one joint-attention pass over the cached o_t, Eq. (3)'s v_hat
+        segments = [(b, model.branch_tokens(b, x)) for b, x in y.items()]
+        out, conds, _, _ = model.run(segments, cache["ctx"], taus, cache=cache)
+        return {b: model.branch_output(b, out[b], conds[b]) for b in y}
+
+    if variant == "sequential":  # the latents never see the actions (the mask), so they can go first
+        for i in range(S):
+            y_l = y_l - velocity({"latent": y_l, "action": y_a}, {"latent": ones * (1 - i / S), "action": ones})["latent"] / S
+    for i in range(S):
+        tau = ones * (1 - i / S)
+        if variant == "imagined":
+            v = velocity({"latent": y_l, "action": y_a}, {"latent": tau, "action": tau})
+            y_l = y_l - v["latent"] / S
+        elif variant in ("oracle", "shuffled"):
+            t = 1 - i / S
+            v = velocity({"latent": (1 - t) * latent + t * eps, "action": y_a}, {"latent": tau, "action": tau})
+        elif variant == "noise":
+            v = velocity({"latent": eps, "action": y_a}, {"latent": ones, "action": tau})
+        else:  # sequential
+            v = velocity({"latent": y_l, "action": y_a}, {"latent": zeros, "action": tau})
+        y_a = y_a - v["action"] / S
+    return y_a
+
+
+def batch_inputs(model, eps, picks):
+    """Model inputs and the expert's next chunk for the (episode, t) pairs."""
+    H = model.cfg.horizon
+    images = {cam: torch.as_tensor(np.stack([eps[e][f"observation.images.{cam}"][t] for e, t in picks]))
+              .permute(0, 3, 1, 2).float() / 255 for cam in ("base", "wrist")}
+    state = torch.as_tensor(np.stack([eps[e]["observation.state"][t] for e, t in picks])).float()
+    words = model.words([eps[e]["instruction"] for e, _ in picks])
+    target = torch.as_tensor(np.stack([eps[e]["action"][t:t + H] for e, t in picks])).float()
+    return images, words, state, target
+
+
+def chunk_error(actions, target):
+    """Mean squared error of the translation part (dx, dy, dz) of the chunk."""
+    return float(((actions.clamp(-1, 1) - target)[..., :3] ** 2).mean())
+
+
+def latent_use(runs, tasks, episodes, samples=3, tokenizer_ckpt=""):
+    """{task: {row: error}} for every policy under `runs` and LAWA's variants."""
+    policies = {m: train.load_policy(os.path.join(runs, m, "ckpt.pt")) for m in wam.MODES
+                if os.path.exists(os.path.join(runs, m, "ckpt.pt"))}
+    if "lawa" not in policies:
+        raise FileNotFoundError(f"no LAWA policy at {os.path.join(runs, 'lawa', 'ckpt.pt')}: "
+                                f"train one with python train.py --mode lawa --runs {runs}")
+    lawa, state = policies["lawa"]
+    tokenizer = train.load_tokenizer(tokenizer_ckpt or state.get("tokenizer") or os.path.join(runs, "tokenizer", "ckpt.pt"))
+    res = {}
+    for task in tasks:
+        eps, picks = expert_samples(task, episodes, lawa.cfg.horizon)
+        lat = train.latent_targets(tokenizer, eps, lawa.cfg)                           # [(T, F, L, d_q)]
+        images, words, st, target = batch_inputs(lawa, eps, picks)
+        oracle = torch.as_tensor(np.stack([lat[e][t] for e, t in picks])).float()
+        oracle = ((oracle - lawa.latent_mean) / lawa.latent_std).flatten(1, 2)          # (B, F*L, d_q)
+        shuffled = oracle[torch.randperm(len(picks), generator=torch.Generator().manual_seed(0))]
+        row = {"samples": len(picks)}
+        for mode, (model, _) in policies.items():
+            if mode == "lawa":
+                continue
+            w = model.words([eps[e]["instruction"] for e, _ in picks])
+            row[mode] = float(np.mean([chunk_error(model.sample(images, w, st, generator=torch.Generator()
+                                                                .manual_seed(k))["action"], target)
+                                       for k in range(samples)]))
+        cache = lawa.encode_observation(images, words, st)
+        for v in VARIANTS:
+            errs = [chunk_error(lawa_actions(lawa, cache, v, shuffled if v == "shuffled" else oracle,
+                                             torch.Generator().manual_seed(k)), target) for k in range(samples)]
+            row[f"lawa_{v}"] = float(np.mean(errs))
+        res[task] = row
+        print(task, {k: round(x, 4) for k, x in row.items()}, file=sys.stderr, flush=True)
+    return res
+
+
+def markdown(res):
+    cols = [c for c in next(iter(res.values())) if c != "samples"]
+    lines = ["| task | samples | " + " | ".join(cols) + " |", "|---" * (len(cols) + 2) + "|"]
+    for task, row in res.items():
+        lines.append(f"| {task} | {row['samples']} | " + " | ".join(f"{row[c]:.4f}" for c in cols) + " |")
+    return "\n".join(lines) + "\n\nMSE of the chunk's dx, dy, dz against the expert's next actions (held-out layouts).\n"
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description="Open-loop check of how much LAWA's actions use its latent intention.")
+    p.add_argument("--runs", default="runs", help="directory holding runs/<mode>/ckpt.pt")
+    p.add_argument("--tasks", default=",".join(xarm_env.TASKS), help="comma-separated tasks")
+    p.add_argument("--episodes", type=int, default=6, help="held-out expert episodes per task")
+    p.add_argument("--samples", type=int, default=3, help="draws of the flow noise per chunk")
+    p.add_argument("--tokenizer-ckpt", default="", help="tokenizer for the oracle (default: the one LAWA trained with)")
+    p.add_argument("--out", default="", help="output directory (default <runs>/eval)")
+    a = p.parse_args(argv)
+    tasks = [t for t in a.tasks.split(",") if t]
+    for t in tasks:
+        if t not in xarm_env.TASKS:
+            p.error(f"unknown task {t!r}; choose from {', '.join(xarm_env.TASKS)}")
+    if a.episodes < 1 or a.samples < 1:
+        p.error("--episodes and --samples must be >= 1")
+    try:
+        res = latent_use(a.runs, tasks, a.episodes, a.samples, a.tokenizer_ckpt)
+    except (FileNotFoundError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    out = a.out or os.path.join(a.runs, "eval")
+    os.makedirs(out, exist_ok=True)
+    train.write_json(os.path.join(out, "latent_use.json"), res)
+    train.write_text(os.path.join(out, "latent_use.md"), markdown(res))
+    print(markdown(res))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -57,6 +57,8 @@ def expert_samples(task, episodes, horizon, every=3, noise=0.1):
 def lawa_actions(model, cache, variant, latent, generator):
     """LAWA's sampled action chunk (B, H, A) with the given model-visible latent state.
     latent: the normalised oracle latents (B, F*L, d_q) for oracle / shuffled."""
+    if variant not in VARIANTS:
+        raise ValueError(f"unknown variant {variant!r}; choose from {', '.join(VARIANTS)}")
     cfg = model.cfg
     B, S = cache["ctx"].shape[0], cfg.denoise_steps
     # Drawn in wam.sample's order, so that `imagined` is exactly the policy's own sample.

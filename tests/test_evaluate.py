@@ -118,7 +118,14 @@ def test_latent_use_diagnostic(tiny_runs, tmp_path):
     other variants change the chunk, and the script writes one row per task."""
     import train
     from experiments import latent_use
-    lawa, state = train.load_policy(str(tiny_runs / "lawa" / "ckpt.pt"))
+    # A LAWA whose adaLN gates are not near zero (as they are after a few tiny training
+    # steps), so that every input can move the chunk.
+    _, wcfg = train.model_configs(train.TrainConfig(mode="lawa", preset="tiny"), train.instruction_vocabulary())
+    torch.manual_seed(0)
+    lawa = wam.WorldActionModel(wcfg).eval()
+    with torch.no_grad():
+        for p in lawa.parameters():
+            p.add_(0.05 * torch.randn_like(p))
     eps, picks = latent_use.expert_samples("drawer", 1, lawa.cfg.horizon)
     images, words, st, target = latent_use.batch_inputs(lawa, eps, picks[:4])
     cache = lawa.encode_observation(images, words, st)

@@ -477,9 +477,10 @@ class WorldActionModel(nn.Module):
 
     def denoise_step(self, y, cache, tau, use_cache=True, need_weights=False):
         """The velocities v_hat of the noisy branches y {branch: y_tau} at flow time tau (B,),
-        given encode_observation's cache; and the last layer's attention if asked."""
+        or per branch {branch: tau_m} (B,) as in training, given encode_observation's cache;
+        and the last layer's attention if asked."""
         segments = [(b, self.branch_tokens(b, x)) for b, x in y.items()]
-        taus = {b: tau for b in y}
+        taus = dict(tau) if isinstance(tau, dict) else {b: tau for b in y}
         if use_cache:
             out, conds, _, w = self.run(segments, cache["ctx"], taus, cache=cache, need_weights=need_weights)
         else:  # the obs tokens recomputed with the rest: what the cache must equal

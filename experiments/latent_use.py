@@ -1,7 +1,7 @@
 """Does LAWA's action expert use its latent intention? An open-loop diagnostic beside
 Table 5 (Experiments, "Inference-time latent-action perturbation").
 
-  python experiments/latent_use.py --runs runs          # about 1 minute on 2 cores
+  python experiments/latent_use.py --runs runs          # about 2 minutes on 2 cores
 
 Table 5 perturbs the latents during whole rollouts, where a success rate hides how
 much the actions moved. Here the expert replays held-out layouts (seeds from
@@ -67,10 +67,8 @@ def lawa_actions(model, cache, variant, latent, generator):
     eps = torch.randn(y_l.shape, generator=generator)
     ones, zeros = torch.ones(B), torch.zeros(B)
 
-    def velocity(y, taus):  # one joint-attention pass over the cached o_t, Eq. (3)'s v_hat
-        segments = [(b, model.branch_tokens(b, x)) for b, x in y.items()]
-        out, conds, _, _ = model.run(segments, cache["ctx"], taus, cache=cache)
-        return {b: model.branch_output(b, out[b], conds[b]) for b in y}
+    def velocity(y, taus):  # Eq. (3)'s v_hat, each branch at its own flow time
+        return model.denoise_step(y, cache, taus)[0]
 
     if variant == "sequential":  # the latents never see the actions (the mask), so they can go first
         for i in range(S):
@@ -92,12 +90,12 @@ def lawa_actions(model, cache, variant, latent, generator):
 
 
 def batch_inputs(model, eps, picks):
-    """Model inputs and the expert's next chunk for the (episode, t) pairs."""
+    """Model inputs (through the policy's own preprocess) and the expert's next chunk
+    for the (episode, t) pairs."""
+    obs = {k: np.stack([eps[e][f"observation.{key}"][t] for e, t in picks])
+           for k, key in (("base", "images.base"), ("wrist", "images.wrist"), ("state", "state"))}
+    images, words, state = model.preprocess(obs, [eps[e]["instruction"] for e, _ in picks])
     H = model.cfg.horizon
-    images = {cam: torch.as_tensor(np.stack([eps[e][f"observation.images.{cam}"][t] for e, t in picks]))
-              .permute(0, 3, 1, 2).float() / 255 for cam in ("base", "wrist")}
-    state = torch.as_tensor(np.stack([eps[e]["observation.state"][t] for e, t in picks])).float()
-    words = model.words([eps[e]["instruction"] for e, _ in picks])
     target = torch.as_tensor(np.stack([eps[e]["action"][t:t + H] for e, t in picks])).float()
     return images, words, state, target
 
@@ -128,10 +126,9 @@ def latent_use(runs, tasks, episodes, samples=3, tokenizer_ckpt=""):
         for mode, (model, _) in policies.items():
             if mode == "lawa":
                 continue
-            w = model.words([eps[e]["instruction"] for e, _ in picks])
-            row[mode] = float(np.mean([chunk_error(model.sample(images, w, st, generator=torch.Generator()
-                                                                .manual_seed(k))["action"], target)
-                                       for k in range(samples)]))
+            x = batch_inputs(model, eps, picks)[:3]
+            row[mode] = float(np.mean([chunk_error(model.sample(*x, generator=torch.Generator().manual_seed(k))
+                                                   ["action"], target) for k in range(samples)]))
         cache = lawa.encode_observation(images, words, st)
         for v in VARIANTS:
             errs = [chunk_error(lawa_actions(lawa, cache, v, shuffled if v == "shuffled" else oracle,

@@ -922,6 +922,22 @@ def _init_worker(counter):
     _progress = counter
 
 
+def episode_record(frames, task, instruction, index, seed):
+    """run_expert's recorded frames -> one demo in the LeRobot-style layout of the files."""
+    T = len(frames["action"])
+    return {"observation.images.base": np.stack(frames["base"]),
+            "observation.images.wrist": np.stack(frames["wrist"]),
+            "observation.masks.base": np.stack(frames["mask.base"]),
+            "observation.masks.wrist": np.stack(frames["mask.wrist"]),
+            "observation.state": np.stack(frames["state"]).astype(np.float32),
+            "action": np.stack(frames["action"]).astype(np.float32),
+            "episode_index": np.full(T, index, np.int64),
+            "frame_index": np.arange(T, dtype=np.int64),
+            "timestamp": (np.arange(T) / CONTROL_HZ).astype(np.float32),
+            "task": np.array([task] * T), "language_instruction": np.array([instruction] * T),
+            "success": np.array(True), "seed": np.array(seed)}
+
+
 def _collect_task(job):
     """One task's demos, episode files first_index, first_index + 1, ...: the expert
     runs from `seed` on and its successful episodes are kept. Files already on disk
@@ -944,18 +960,7 @@ def _collect_task(job):
                 s += 1
                 if ok:
                     break
-            T = len(fr["action"])
-            ep = {"observation.images.base": np.stack(fr["base"]),
-                  "observation.images.wrist": np.stack(fr["wrist"]),
-                  "observation.masks.base": np.stack(fr["mask.base"]),
-                  "observation.masks.wrist": np.stack(fr["mask.wrist"]),
-                  "observation.state": np.stack(fr["state"]).astype(np.float32),
-                  "action": np.stack(fr["action"]).astype(np.float32),
-                  "episode_index": np.full(T, first_index + k, np.int64),
-                  "frame_index": np.arange(T, dtype=np.int64),
-                  "timestamp": (np.arange(T) / CONTROL_HZ).astype(np.float32),
-                  "task": np.array([task] * T), "language_instruction": np.array([env.instruction] * T),
-                  "success": np.array(True), "seed": np.array(s - 1)}
+            ep = episode_record(fr, task, env.instruction, first_index + k, s - 1)
             _atomic_savez(path, **ep)
         out["seeds"].append(int(ep["seed"]))
         for key in ("observation.state", "action"):

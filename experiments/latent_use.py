@@ -45,9 +45,7 @@ def expert_samples(task, episodes, horizon, every=3, noise=0.1):
     eps, picks = [], []
     for i in range(episodes):
         _, _, fr = xarm_env.run_expert(env, FIRST_SEED + i, noise=noise, record=True)
-        eps.append({"observation.images.base": np.stack(fr["base"]), "observation.images.wrist": np.stack(fr["wrist"]),
-                    "observation.state": np.stack(fr["state"]), "action": np.stack(fr["action"]),
-                    "instruction": env.instruction})
+        eps.append(xarm_env.episode_record(fr, task, env.instruction, i, FIRST_SEED + i))
         picks += [(len(eps) - 1, t) for t in range(0, len(fr["action"]) - horizon + 1, every)]
     env.close()
     return eps, picks
@@ -55,7 +53,8 @@ def expert_samples(task, episodes, horizon, every=3, noise=0.1):
 
 @torch.no_grad()
 def lawa_actions(model, cache, variant, latent, generator):
-    """LAWA's sampled action chunk (B, H, A) with the given model-visible latent state.
+    """LAWA's sampled action chunk (B, H, A) with the given model-visible latent state,
+    and the imagined latents (B, F*L, d_q, normalised) where the variant denoises them.
     latent: the normalised oracle latents (B, F*L, d_q) for oracle / shuffled."""
     if variant not in VARIANTS:
         raise ValueError(f"unknown variant {variant!r}; choose from {', '.join(VARIANTS)}")
@@ -86,7 +85,7 @@ def lawa_actions(model, cache, variant, latent, generator):
         else:  # sequential
             v = velocity({"latent": y_l, "action": y_a}, {"latent": zeros, "action": tau})
         y_a = y_a - v["action"] / S
-    return y_a
+    return y_a, (y_l if variant in ("imagined", "sequential") else None)
 
 
 def batch_inputs(model, eps, picks):
@@ -94,7 +93,7 @@ def batch_inputs(model, eps, picks):
     for the (episode, t) pairs."""
     obs = {k: np.stack([eps[e][f"observation.{key}"][t] for e, t in picks])
            for k, key in (("base", "images.base"), ("wrist", "images.wrist"), ("state", "state"))}
-    images, words, state = model.preprocess(obs, [eps[e]["instruction"] for e, _ in picks])
+    images, words, state = model.preprocess(obs, [str(eps[e]["language_instruction"][0]) for e, _ in picks])
     H = model.cfg.horizon
     target = torch.as_tensor(np.stack([eps[e]["action"][t:t + H] for e, t in picks])).float()
     return images, words, state, target
@@ -103,6 +102,22 @@ def batch_inputs(model, eps, picks):
 def chunk_error(actions, target):
     """Mean squared error of the translation part (dx, dy, dz) of the chunk."""
     return float(((actions.clamp(-1, 1) - target)[..., :3] ** 2).mean())
+
+
+def true_codes(model, tokenizer, latents):
+    """Normalised latents (B, F*L, d_q) -> their nearest codebook entries (B, F*L)."""
+    return tokenizer.nsvq.nearest(latents * model.latent_std + model.latent_mean)
+
+
+def code_accuracy(model, tokenizer, latents, oracle):
+    """Share of latent tokens whose nearest codebook entry is the true future's code.
+    latents, oracle: normalised (B, F*L, d_q); the oracle's are codebook embeddings."""
+    return float((true_codes(model, tokenizer, latents) == true_codes(model, tokenizer, oracle)).float().mean())
+
+
+def majority_accuracy(codes):
+    """The code accuracy of always naming each token position's most common code: (B, F*L) -> float."""
+    return float(np.mean([np.bincount(c).max() / len(c) for c in codes.T.numpy()]))
 
 
 def latent_use(runs, tasks, episodes, samples=3, tokenizer_ckpt=""):
@@ -131,9 +146,20 @@ def latent_use(runs, tasks, episodes, samples=3, tokenizer_ckpt=""):
                                                    ["action"], target) for k in range(samples)]))
         cache = lawa.encode_observation(images, words, st)
         for v in VARIANTS:
-            errs = [chunk_error(lawa_actions(lawa, cache, v, shuffled if v == "shuffled" else oracle,
-                                             torch.Generator().manual_seed(k)), target) for k in range(samples)]
+            errs, accs = [], []
+            for k in range(samples):
+                act, lat_hat = lawa_actions(lawa, cache, v, shuffled if v == "shuffled" else oracle,
+                                            torch.Generator().manual_seed(k))
+                errs.append(chunk_error(act, target))
+                if v == "imagined":
+                    accs.append(code_accuracy(lawa, tokenizer, lat_hat, oracle))
             row[f"lawa_{v}"] = float(np.mean(errs))
+            if accs:
+                row["code_imagined"] = float(np.mean(accs))
+        # Yardsticks of the code accuracy: another sample's true codes (chance), and the
+        # most common code of each token position (what a latent expert ignoring o_t can reach).
+        row["code_shuffled"] = code_accuracy(lawa, tokenizer, shuffled, oracle)
+        row["code_majority"] = majority_accuracy(true_codes(lawa, tokenizer, oracle))
         res[task] = row
         print(task, {k: round(x, 4) for k, x in row.items()}, file=sys.stderr, flush=True)
     return res
@@ -144,7 +170,11 @@ def markdown(res):
     lines = ["| task | samples | " + " | ".join(cols) + " |", "|---" * (len(cols) + 2) + "|"]
     for task, row in res.items():
         lines.append(f"| {task} | {row['samples']} | " + " | ".join(f"{row[c]:.4f}" for c in cols) + " |")
-    return "\n".join(lines) + "\n\nMSE of the chunk's dx, dy, dz against the expert's next actions (held-out layouts).\n"
+    return "\n".join(lines) + ("\n\nlawa_*, fast, joint: MSE of the chunk's dx, dy, dz against the expert's next "
+                               "actions (held-out layouts). code_imagined: share of imagined latent tokens whose "
+                               "nearest code is the true future's; code_shuffled: the same for another sample's "
+                               "true codes (chance); code_majority: always each token position's most common "
+                               "code.\n")
 
 
 def main(argv=None):

@@ -9,6 +9,7 @@ import torch
 
 import evaluate
 from experiments import study
+import tokenizer
 import wam
 import xarm_env
 from conftest import run_script
@@ -133,14 +134,29 @@ def test_latent_use_diagnostic(tiny_runs, tmp_path):
     latent = torch.randn(4, lawa.cfg.video_frames * lawa.cfg.latent_tokens, lawa.cfg.code_dim)
     runs = {v: latent_use.lawa_actions(lawa, cache, v, latent, torch.Generator().manual_seed(3))
             for v in latent_use.VARIANTS}
-    assert torch.allclose(runs["imagined"], own, atol=1e-6)
-    assert all(not torch.allclose(runs[v], own, atol=1e-4) for v in latent_use.VARIANTS if v != "imagined")
+    assert torch.allclose(runs["imagined"][0], own, atol=1e-6)
+    assert all(not torch.allclose(runs[v][0], own, atol=1e-4) for v in latent_use.VARIANTS if v != "imagined")
     assert target.shape == own.shape
+    # The imagined latents are the policy's own, and the code accuracy knows its answers:
+    # the true codes score 1, the true codes shifted to other entries score 0.
+    imagined = runs["imagined"][1] * lawa.latent_std + lawa.latent_mean
+    own_lat = lawa.sample(images, words, st, generator=torch.Generator().manual_seed(3))["latent"]
+    assert torch.allclose(imagined, own_lat.flatten(1, 2), atol=1e-5)
+    tok = tokenizer.LatentActionTokenizer(train.model_configs(train.TrainConfig(preset="tiny"), [])[0])
+    codes = tok.nsvq.codes()
+    idx = torch.randint(0, len(codes), latent.shape[:2], generator=torch.Generator().manual_seed(0))
+    norm = lambda c: (c - lawa.latent_mean) / lawa.latent_std
+    assert latent_use.code_accuracy(lawa, tok, norm(codes[idx]), norm(codes[idx])) == 1.0
+    assert latent_use.code_accuracy(lawa, tok, norm(codes[(idx + 1) % len(codes)]), norm(codes[idx])) == 0.0
+    # Position 0 holds codes 2, 2, 5 and position 1 codes 1, 3, 3: the majority scores (2/3 + 2/3) / 2.
+    assert latent_use.majority_accuracy(torch.tensor([[2, 1], [2, 3], [5, 3]])) == pytest.approx(2 / 3)
     run_script("experiments/latent_use.py", "--runs", str(tiny_runs), "--tasks", "drawer", "--episodes", "1",
                "--samples", "1", "--out", str(tmp_path))
     res = json.load(open(tmp_path / "latent_use.json"))
     assert set(res) == {"drawer"}
-    assert {"fast", "joint"} | {f"lawa_{v}" for v in latent_use.VARIANTS} <= set(res["drawer"])
+    columns = {"fast", "joint", "code_imagined", "code_shuffled", "code_majority"}
+    assert columns | {f"lawa_{v}" for v in latent_use.VARIANTS} <= set(res["drawer"])
+    assert 0 <= res["drawer"]["code_shuffled"] <= 1
 
 
 def _probe_episodes(n=20, T=30, seed=0):

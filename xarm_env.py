@@ -922,8 +922,8 @@ def _init_worker(counter):
     _progress = counter
 
 
-def episode_record(frames, task, instruction, index, seed):
-    """run_expert's recorded frames -> one demo in the LeRobot-style layout of the files."""
+def episode_record(frames, task, instruction, index, seed, success=True):
+    """run_expert's recorded frames -> one episode in the LeRobot-style layout of the demo files."""
     T = len(frames["action"])
     return {"observation.images.base": np.stack(frames["base"]),
             "observation.images.wrist": np.stack(frames["wrist"]),
@@ -935,7 +935,7 @@ def episode_record(frames, task, instruction, index, seed):
             "frame_index": np.arange(T, dtype=np.int64),
             "timestamp": (np.arange(T) / CONTROL_HZ).astype(np.float32),
             "task": np.array([task] * T), "language_instruction": np.array([instruction] * T),
-            "success": np.array(True), "seed": np.array(seed)}
+            "success": np.array(success), "seed": np.array(seed)}
 
 
 def _collect_task(job):

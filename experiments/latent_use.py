@@ -19,7 +19,10 @@ expert is run with five model-visible latent states:
 
 If `oracle` is far below `noise`, the intention carries information the actions use;
 if `imagined` sits at `noise`, the imagined latents add nothing. Fast-WAM and
-Joint-WAM (where present) give the yardstick of the same samples.
+Joint-WAM (where present) give the yardstick of the same samples. How well the latent
+expert foresees the future: `code_imagined`, the share of imagined tokens whose
+nearest code is the true future's, beside `code_majority` (each token position's most
+common code, which needs no o_t) and `code_shuffled` (another sample's codes: chance).
 """
 import argparse
 import json
@@ -44,8 +47,8 @@ def expert_samples(task, episodes, horizon, every=3, noise=0.1):
     env = xarm_env.make_env(task)
     eps, picks = [], []
     for i in range(episodes):
-        _, _, fr = xarm_env.run_expert(env, FIRST_SEED + i, noise=noise, record=True)
-        eps.append(xarm_env.episode_record(fr, task, env.instruction, i, FIRST_SEED + i))
+        ok, _, fr = xarm_env.run_expert(env, FIRST_SEED + i, noise=noise, record=True)
+        eps.append(xarm_env.episode_record(fr, task, env.instruction, i, FIRST_SEED + i, ok))
         picks += [(len(eps) - 1, t) for t in range(0, len(fr["action"]) - horizon + 1, every)]
     env.close()
     return eps, picks

@@ -1,7 +1,7 @@
 """Does LAWA's action expert use its latent intention? An open-loop diagnostic beside
 Table 5 (Experiments, "Inference-time latent-action perturbation").
 
-  python experiments/latent_use.py --runs runs          # about 2 minutes on 2 cores
+  python experiments/latent_use.py --runs runs          # 25 s (LAWA alone) to 2 min (all three modes) on 2 cores
 
 Table 5 perturbs the latents during whole rollouts, where a success rate hides how
 much the actions moved. Here the expert replays held-out layouts (seeds from
@@ -107,15 +107,15 @@ def chunk_error(actions, target):
     return float(((actions.clamp(-1, 1) - target)[..., :3] ** 2).mean())
 
 
-def true_codes(model, tokenizer, latents):
+def nearest_codes(model, tokenizer, latents):
     """Normalised latents (B, F*L, d_q) -> their nearest codebook entries (B, F*L)."""
     return tokenizer.nsvq.nearest(latents * model.latent_std + model.latent_mean)
 
 
-def code_accuracy(model, tokenizer, latents, oracle):
-    """Share of latent tokens whose nearest codebook entry is the true future's code.
-    latents, oracle: normalised (B, F*L, d_q); the oracle's are codebook embeddings."""
-    return float((true_codes(model, tokenizer, latents) == true_codes(model, tokenizer, oracle)).float().mean())
+def code_accuracy(model, tokenizer, latents, codes):
+    """Share of latent tokens (normalised, (B, F*L, d_q)) whose nearest codebook entry
+    is the true future's code (codes (B, F*L))."""
+    return float((nearest_codes(model, tokenizer, latents) == codes).float().mean())
 
 
 def majority_accuracy(codes):
@@ -140,6 +140,7 @@ def latent_use(runs, tasks, episodes, samples=3, tokenizer_ckpt=""):
         oracle = torch.as_tensor(np.stack([lat[e][t] for e, t in picks])).float()
         oracle = ((oracle - lawa.latent_mean) / lawa.latent_std).flatten(1, 2)          # (B, F*L, d_q)
         shuffled = oracle[torch.randperm(len(picks), generator=torch.Generator().manual_seed(0))]
+        codes = nearest_codes(lawa, tokenizer, oracle)                                 # the true future's, (B, F*L)
         row = {"samples": len(picks)}
         for mode, (model, _) in policies.items():
             if mode == "lawa":
@@ -155,14 +156,14 @@ def latent_use(runs, tasks, episodes, samples=3, tokenizer_ckpt=""):
                                             torch.Generator().manual_seed(k))
                 errs.append(chunk_error(act, target))
                 if v == "imagined":
-                    accs.append(code_accuracy(lawa, tokenizer, lat_hat, oracle))
+                    accs.append(code_accuracy(lawa, tokenizer, lat_hat, codes))
             row[f"lawa_{v}"] = float(np.mean(errs))
             if accs:
                 row["code_imagined"] = float(np.mean(accs))
         # Yardsticks of the code accuracy: another sample's true codes (chance), and the
         # most common code of each token position (what a latent expert ignoring o_t can reach).
-        row["code_shuffled"] = code_accuracy(lawa, tokenizer, shuffled, oracle)
-        row["code_majority"] = majority_accuracy(true_codes(lawa, tokenizer, oracle))
+        row["code_shuffled"] = code_accuracy(lawa, tokenizer, shuffled, codes)
+        row["code_majority"] = majority_accuracy(codes)
         res[task] = row
         print(task, {k: round(x, 4) for k, x in row.items()}, file=sys.stderr, flush=True)
     return res

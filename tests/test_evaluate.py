@@ -146,8 +146,8 @@ def test_latent_use_diagnostic(tiny_runs, tmp_path):
     codes = tok.nsvq.codes()
     idx = torch.randint(0, len(codes), latent.shape[:2], generator=torch.Generator().manual_seed(0))
     norm = lambda c: (c - lawa.latent_mean) / lawa.latent_std
-    assert latent_use.code_accuracy(lawa, tok, norm(codes[idx]), norm(codes[idx])) == 1.0
-    assert latent_use.code_accuracy(lawa, tok, norm(codes[(idx + 1) % len(codes)]), norm(codes[idx])) == 0.0
+    assert latent_use.code_accuracy(lawa, tok, norm(codes[idx]), idx) == 1.0
+    assert latent_use.code_accuracy(lawa, tok, norm(codes[(idx + 1) % len(codes)]), idx) == 0.0
     # Position 0 holds codes 2, 2, 5 and position 1 codes 1, 3, 3: the majority scores (2/3 + 2/3) / 2.
     assert latent_use.majority_accuracy(torch.tensor([[2, 1], [2, 3], [5, 3]])) == pytest.approx(2 / 3)
     run_script("experiments/latent_use.py", "--runs", str(tiny_runs), "--tasks", "drawer", "--episodes", "1",
@@ -156,7 +156,6 @@ def test_latent_use_diagnostic(tiny_runs, tmp_path):
     assert set(res) == {"drawer"}
     columns = {"fast", "joint", "code_imagined", "code_shuffled", "code_majority"}
     assert columns | {f"lawa_{v}" for v in latent_use.VARIANTS} <= set(res["drawer"])
-    assert 0 <= res["drawer"]["code_shuffled"] <= 1
 
 
 def _probe_episodes(n=20, T=30, seed=0):

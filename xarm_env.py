@@ -64,7 +64,11 @@ JOINT_RANGES = np.array([
     [-6.28319, 6.28319], [-1.69297, 3.14159], [-6.28319, 6.28319]])
 
 TASKS = ("pick_place", "stack", "drawer", "insert")
-MAX_STEPS = {"pick_place": 60, "stack": 60, "drawer": 50, "insert": 100}  # 1.3-1.7x the expert's longest (noisy demos)
+MAX_STEPS = {"pick_place": 100, "stack": 100, "drawer": 80, "insert": 160}  # about 2x the expert's longest clean demo
+FUMBLE = 0.3  # share of demos that start with a missed first grasp to recover from (Expert._plan_fumble)
+# Tasks whose first grasp can be fumbled: the drawer's handle sits against the
+# cabinet, and a grasp beside it pushes the arm into the cabinet instead of missing.
+FUMBLE_TASKS = ("pick_place", "stack", "insert")
 EVAL_SEED_OFFSET = 1_000_000  # demos use seeds from 0, evaluation from here: never the same layout
 PICK_PLACE_BLOCKS = 2  # the named block and one distractor, colours drawn from COLORS
 COLORS = {"red": (0.85, 0.15, 0.12), "green": (0.15, 0.7, 0.2),
@@ -750,11 +754,13 @@ class Expert:
     FUNNEL = 3.0       # m of clearance per m of horizontal error (moves): steep, to pass beside a stack
     YAW_WEIGHT = 0.05  # m of "error" per rad of yaw error, in the funnel
 
-    def __init__(self, env, noise=0.0, rng=None):
+    def __init__(self, env, noise=0.0, rng=None, fumble=False):
         self.env, self.noise = env, noise
         self.rng = rng or np.random.default_rng(0)
         self.stage = 0
         self.plan = getattr(self, f"_plan_{env.task}")()
+        self.fumble, self.fumble_stage = (self._plan_fumble() if fumble and env.task in FUMBLE_TASKS else []), 0
+        self.fumble_missed = None  # set when the fumble ends: did the gripper close on nothing?
 
     # Phases: ("move", goal_fn -> (xyz, yaw), gripper, lift m, funnel slope, tolerance m)
     #         ("grip", gripper, done_fn -> bool)
@@ -832,15 +838,62 @@ class Expert:
         # A steep funnel: the peg enters the 38 mm hole only once within 3 mm of its axis.
         return self._pick("peg", 0.03, grip_z) + self._place(over_hole, 0.03, lift=0.10, slope=6.0, tol=0.003)
 
+    def _plan_fumble(self):
+        """A wrong first grasp, executed but never recorded as an action (DART-style,
+        Laskey et al. 2017): the gripper closes 35-50 mm to one side of the first
+        grasp goal, across the fingers' closing axis, or 35-50 mm above it, and stays
+        closed 4 steps; only a clean miss is kept. The labels meanwhile are the plan's
+        own actions for the states the fumble leads to, so the demos show how to
+        recover from a missed grasp (open, rise, approach again), which a policy that
+        misses needs and clean demos never show."""
+        goal, r = self.plan[0][1], self.rng
+        side, size = r.random() < 0.5, r.choice([-1, 1]) * r.uniform(0.035, 0.05)
+
+        def beside():
+            pos, yaw = goal()
+            if not side:
+                return pos + [0, 0, abs(size)], yaw
+            across = yaw + self.env.closing_axis_angle + math.pi / 2  # the TCP yaw turns the closing axis
+            return pos + size * np.array([math.cos(across), math.sin(across), 0.0]), yaw
+        closed = [0]
+
+        def held_closed():  # counts the steps of this grip phase
+            closed[0] += 1
+            return closed[0] > 4
+        return [self._move(beside, -1), self._grip(1, held_closed)]
+
+    def executed(self, a):
+        """The action the demo executes for the label `a`: the fumble's while one
+        is under way, else `a` plus N(0, noise) on the motion (DART: the noise moves
+        the robot off the expert's path; the label stays the expert's)."""
+        if self.fumble_stage < len(self.fumble):
+            x, self.fumble_stage = self._follow(self.fumble, self.fumble_stage)
+            if self.fumble_stage < len(self.fumble):
+                return x
+            # A fumble that pinched the object is no miss: its demo would label
+            # "open" while the object is held, so run_expert does not keep it.
+            self.fumble_missed = self.env.gripper_opening < 0.01
+        x = a.copy()
+        if self.noise > 0:
+            x[:4] += self.rng.normal(0, self.noise, 4)
+        return np.clip(x, -1, 1).astype(np.float32)
+
     def act(self):
+        """The expert's action for the current state (a demo's label)."""
+        a, self.stage = self._follow(self.plan, self.stage)
+        return a
+
+    def _follow(self, plan, stage):
+        """The action of phase `stage` of `plan`, advancing past finished phases.
+        Returns (action, stage)."""
         e = self.env
         a = np.zeros(ACTION_DIM)
-        while self.stage < len(self.plan):
-            phase = self.plan[self.stage]
+        while stage < len(plan):
+            phase = plan[stage]
             if phase[0] == "grip":
                 _, grip, done = phase
                 if done() and abs(e.gripper_command - grip) < 1e-6:
-                    self.stage += 1
+                    stage += 1
                     continue
                 a[4] = grip
                 break
@@ -852,21 +905,22 @@ class Expert:
                            WORKSPACE_LO, WORKSPACE_HI)
             dpos = goal - e.target_pos
             if np.linalg.norm(pos - e.target_pos) < tol and abs(dyaw) < 0.03 and abs(e.gripper_command - grip) < 1e-6:
-                self.stage += 1
+                stage += 1
                 continue
             a = np.r_[np.clip(dpos / MAX_DPOS, -1, 1), np.clip(dyaw / MAX_DYAW, -1, 1), grip]
             break
         else:  # plan finished: hold still, open
             a[4] = -1
-        if self.noise > 0:
-            a[:4] += self.rng.normal(0, self.noise, 4)
-        return np.clip(a, -1, 1).astype(np.float32)
+        return np.clip(a, -1, 1).astype(np.float32), stage
 
 
-def run_expert(env, seed, noise=0.0, record=False):
-    """One expert episode. Returns (success, steps, frames or None)."""
+def run_expert(env, seed, noise=0.0, record=False, fumble=0.0):
+    """One expert episode; with probability `fumble` (drawn from the seed) it starts
+    with a missed first grasp to recover from. Records the expert's labels, executes
+    them with noise (Expert.executed). Returns (success, steps, frames or None)."""
     obs, info = env.reset(seed=seed)
-    expert = Expert(env, noise=noise, rng=np.random.default_rng(seed))
+    rng = np.random.default_rng(seed)
+    expert = Expert(env, noise=noise, rng=rng, fumble=bool(rng.random() < fumble))
     frames = {k: [] for k in ("base", "wrist", "mask.base", "mask.wrist", "state", "action")} if record else None
     success = False
     for t in range(env.max_steps):
@@ -877,7 +931,9 @@ def run_expert(env, seed, noise=0.0, record=False):
                 frames[f"mask.{cam}"].append(info["masks"][cam])
             frames["state"].append(obs["state"])
             frames["action"].append(a)
-        obs, _, terminated, truncated, info = env.step(a)
+        obs, _, terminated, truncated, info = env.step(expert.executed(a))
+        if expert.fumble_missed is False:  # the fumble pinched the object: not kept
+            break
         if info["is_success"]:
             success = True
             break
@@ -943,7 +999,7 @@ def _collect_task(job):
     runs from `seed` on and its successful episodes are kept. Files already on disk
     are kept (resume). Returns the task, its kept seeds, and its episodes' states and
     actions (for the data set's statistics)."""
-    task, first_index, n, seed, noise, image_size, out_dir = job
+    task, first_index, n, seed, noise, fumble, image_size, out_dir = job
     env = make_env(task, image_size=image_size)
     s, out = seed, {"task": task, "seeds": [], "observation.state": [], "action": []}
     for k in range(n):
@@ -956,7 +1012,7 @@ def _collect_task(job):
             s = int(ep["seed"]) + 1
         else:
             while True:
-                ok, _, fr = run_expert(env, s, noise=noise, record=True)
+                ok, _, fr = run_expert(env, s, noise=noise, record=True, fumble=fumble)
                 s += 1
                 if ok:
                     break
@@ -973,7 +1029,7 @@ def _collect_task(job):
 
 
 def collect_demos(out_dir="data/robot", episodes_per_task=50, tasks=TASKS, seed=0, noise=0.1,
-                  image_size=IMAGE_SIZE, progress=True, workers=None):
+                  image_size=IMAGE_SIZE, progress=True, workers=None, fumble=FUMBLE):
     """Run the experts and keep successful episodes as demos, one task per worker
     process (the result does not depend on `workers`). Resumes: episodes already on
     disk are kept. Seeds start at `seed` (training seeds; evaluation uses seeds from
@@ -984,7 +1040,7 @@ def collect_demos(out_dir="data/robot", episodes_per_task=50, tasks=TASKS, seed=
         raise ValueError(f"demos per task (--episodes-per-task) must be >= 1, got {episodes_per_task}")
     os.makedirs(out_dir, exist_ok=True)
     meta_path = os.path.join(out_dir, "info.json")
-    jobs = [(t, i * episodes_per_task, episodes_per_task, seed, noise, image_size, out_dir)
+    jobs = [(t, i * episodes_per_task, episodes_per_task, seed, noise, fumble, image_size, out_dir)
             for i, t in enumerate(tasks)]
     workers = max(1, min(len(jobs), workers or os.cpu_count() or 1))
     ctx = mp.get_context("spawn")  # a fresh process per worker: no inherited GL context
@@ -1011,6 +1067,7 @@ def collect_demos(out_dir="data/robot", episodes_per_task=50, tasks=TASKS, seed=
     _atomic_json(meta_path, {
         "fps": CONTROL_HZ, "image_size": image_size, "episodes": n, "tasks": list(tasks),
         "episodes_per_task": episodes_per_task, "seeds": kept_seeds, "action_noise": noise,
+        "fumble": fumble, "fumble_tasks": [t for t in tasks if t in FUMBLE_TASKS],
         "features": {"observation.images.base": "uint8 (T,H,W,3)", "observation.images.wrist": "uint8 (T,H,W,3)",
                      "observation.masks.base": "bool (T,H,W)", "observation.masks.wrist": "bool (T,H,W)",
                      "observation.state": f"float32 (T,{STATE_DIM}): tcp xyz, yaw, gripper opening, joints 1-7, target xyz, target yaw, gripper command",

@@ -74,6 +74,36 @@ def test_expert_succeeds_on_held_out_seeds(task):
     assert all(wins), wins
 
 
+@pytest.mark.parametrize("task", xarm_env.FUMBLE_TASKS)
+def test_fumbled_demo_recovers_and_labels_stay_the_experts(task):
+    """A fumbled demo closes the gripper away from the first grasp goal (executed),
+    while every recorded label keeps the gripper open there; the expert then opens,
+    grasps again and succeeds. Noise moves the executed action, never the label."""
+    env = xarm_env.make_env(task)
+    for seed in range(40):  # the first seeds whose fumbled demo succeeds
+        env.reset(seed=seed)
+        expert = xarm_env.Expert(env, noise=0.1, rng=np.random.default_rng(seed), fumble=True)
+        assert len(expert.fumble) == 2
+        labels, executed = [], []
+        for _ in range(env.max_steps):
+            a = expert.act()
+            x = expert.executed(a)
+            labels.append(a), executed.append(x)
+            *_, info = env.step(x)
+            if info["is_success"]:
+                break
+        if info["is_success"]:
+            break
+    assert info["is_success"], "no fumbled demo succeeded in 40 seeds"
+    labels, executed = np.array(labels), np.array(executed)
+    first_close = int(np.argmax(executed[:, 4] > 0))
+    assert labels[first_close, 4] < 0  # the fumble closed where the expert would not
+    assert np.all(executed[first_close:first_close + 4, 4] > 0)  # held closed 4 steps,
+    assert np.array_equal(executed[first_close + 4:, 4], labels[first_close + 4:, 4])  # then the labels'
+    assert np.any(labels[first_close:, 4] > 0)  # grasped again
+    assert np.abs(labels[:, :4] - executed[:, :4]).max() > 0.05  # noise on the executed motion only
+
+
 def test_success_cannot_be_fooled_by_lifting():
     env = xarm_env.make_env("pick_place")
     env.reset(seed=3)

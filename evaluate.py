@@ -493,9 +493,12 @@ def pixel_difference_features(ep, stride, pool=4):
     return diff.flatten(1).numpy(), ts
 
 
+PROBE_ACTION_SCALE = np.array([xarm_env.MAX_DPOS] * 3 + [xarm_env.MAX_DYAW], np.float32)  # m, m, m, rad per unit action
+
+
 def action_probe(episodes, features, stride, ridge=1.0, fit_fraction=0.8):
-    """R^2 on held-out demos of a ridge regression from features(ep) -> (n, d) to the summed
-    dx, dy, dz, dyaw over the s steps of each transition (r2: mean over dx, dy, dz), and
+    """R^2 on held-out demos of a ridge regression from features(ep) -> (n, d) to the executed
+    dx, dy, dz, dyaw summed over the s steps of each transition (r2: mean over dx, dy, dz), and
     the accuracy of the gripper's change (closes / opens / neither) from the same features."""
     by_task = {}
     for ep in episodes:
@@ -507,7 +510,11 @@ def action_probe(episodes, features, stride, ridge=1.0, fit_fraction=0.8):
             x, ts = features(ep)
             if len(ts) == 0:  # shorter than one transition
                 continue
-            moved = np.stack([ep["action"][t:t + stride, :4].sum(0) for t in ts])      # (n, 4)
+            # What the robot did: the change of the commanded pose (state 12:16), in
+            # action units; the executed actions' sum, which the recorded labels are
+            # not (a demo executes them with noise, and a fumble's not at all).
+            pose = ep["observation.state"][:, 12:16] / PROBE_ACTION_SCALE
+            moved = pose[ts + stride] - pose[ts]                                         # (n, 4)
             grip = ep["observation.state"][:, 16]                                      # the gripper command
             change = np.sign(np.round(grip[ts + stride] - grip[ts], 3)).astype(int) + 1  # 0 opens, 1 no, 2 closes
             for store, v in zip(split["fit" if i < n_fit else "test"], (x, moved, change)):

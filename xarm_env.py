@@ -13,7 +13,8 @@ What is here, top to bottom:
     damped-least-squares IK; base + wrist cameras; manipulator masks from the
     segmentation renderer, the simulator's stand-in for SAM 2);
   * privileged-state scripted experts written to be imitated (funnel moves, pauses
-    only on the gripper), and demo collection (LeRobot key names);
+    only on the gripper), and demo collection (LeRobot key names) with DART labels
+    and fumbled first grasps to recover from;
   * the "egocentric" stand-in: a floating human-like hand filmed by a moving
     head camera at 30 fps, stored without actions (Method, "Action-free
     Egocentric Pre-training"), plus a reader for folders of real videos;

@@ -347,9 +347,13 @@ def ensure_data(cfg):
     if rank != 0:  # rank 0 collects; the others wait for it
         torch.distributed.barrier()
         return robot, ego
-    if not os.path.exists(os.path.join(robot, "info.json")):
+    info_path = os.path.join(robot, "info.json")
+    if not os.path.exists(info_path):
         print(f"no demos in {robot}: collecting {cfg.episodes_per_task} per task", file=sys.stderr)
         xarm_env.collect_demos(robot, cfg.episodes_per_task)
+    elif json.load(open(info_path)).get("fumble") != xarm_env.FUMBLE:  # demos of an older benchmark
+        raise ValueError(f"{robot} holds demos without this benchmark's fumbled grasps "
+                         f"(xarm_env.FUMBLE = {xarm_env.FUMBLE}): delete {robot} and rerun to collect them again")
     if not cfg.no_ego and not os.path.exists(os.path.join(ego, "info.json")):
         print(f"no egocentric clips in {ego}: generating {cfg.ego_episodes}", file=sys.stderr)
         xarm_env.collect_ego(ego, cfg.ego_episodes)

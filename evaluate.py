@@ -510,9 +510,9 @@ def action_probe(episodes, features, stride, ridge=1.0, fit_fraction=0.8):
             x, ts = features(ep)
             if len(ts) == 0:  # shorter than one transition
                 continue
-            # What the robot did: the change of the commanded pose (state 12:16), in
-            # action units; the executed actions' sum, which the recorded labels are
-            # not (a demo executes them with noise, and a fumble's not at all).
+            # What the robot did: the change of the commanded pose (state 12:16) in action
+            # units, i.e. the sum of the executed actions. Not the recorded labels: a demo
+            # executes them with noise, and a fumble executes something else entirely.
             pose = ep["observation.state"][:, 12:16] / PROBE_ACTION_SCALE
             moved = pose[ts + stride] - pose[ts]                                         # (n, 4)
             grip = ep["observation.state"][:, 16]                                      # the gripper command

@@ -65,8 +65,8 @@ JOINT_RANGES = np.array([
     [-6.28319, 6.28319], [-1.69297, 3.14159], [-6.28319, 6.28319]])
 
 TASKS = ("pick_place", "stack", "drawer", "insert")
-MAX_STEPS = {"pick_place": 100, "stack": 100, "drawer": 80, "insert": 160}  # about 2x the expert's longest clean demo
-FUMBLE = 0.3  # share of demos that start with a missed first grasp to recover from (Expert._plan_fumble)
+MAX_STEPS = {"pick_place": 100, "stack": 100, "drawer": 80, "insert": 160}  # 1.9-2.7x the expert's longest unfumbled demo
+FUMBLE = 0.3  # probability that a demo of FUMBLE_TASKS starts with a missed first grasp (Expert._plan_fumble)
 # Tasks whose first grasp can be fumbled: the drawer's handle sits against the
 # cabinet, and a grasp beside it pushes the arm into the cabinet instead of missing.
 FUMBLE_TASKS = ("pick_place", "stack", "insert")
@@ -750,7 +750,8 @@ class Expert:
     phases; far from the goal every action is at full speed. A `grip` holds the
     pose while the gripper closes or opens, and ends on the gripper opening, which
     the state shows. No phase waits on a hidden counter, so the expert's action is
-    a function of the scene and the state the policy sees.
+    a function of the scene and the state the policy sees (the fumble's grip, which
+    counts steps, is executed but never recorded).
     """
     FUNNEL = 3.0       # m of clearance per m of horizontal error (moves): steep, to pass beside a stack
     YAW_WEIGHT = 0.05  # m of "error" per rad of yaw error, in the funnel

@@ -1,7 +1,7 @@
 """Does LAWA's action expert use its latent intention? An open-loop diagnostic beside
 Table 5 (Experiments, "Inference-time latent-action perturbation").
 
-  python experiments/latent_use.py --runs runs          # 25 s (LAWA alone) to 2 min (all three modes) on 2 cores
+  python experiments/latent_use.py --runs runs          # 25 s (LAWA alone) to 40 s (all three modes), faster 2-core machine
 
 Table 5 perturbs the latents during whole rollouts, where a success rate hides how
 much the actions moved. Here the expert replays held-out layouts (seeds from

@@ -351,9 +351,9 @@ def ensure_data(cfg):
     if not os.path.exists(info_path):
         print(f"no demos in {robot}: collecting {cfg.episodes_per_task} per task", file=sys.stderr)
         xarm_env.collect_demos(robot, cfg.episodes_per_task)
-    elif json.load(open(info_path)).get("fumble") != xarm_env.FUMBLE:  # demos of an older benchmark
-        raise ValueError(f"{robot} holds demos without this benchmark's fumbled grasps "
-                         f"(xarm_env.FUMBLE = {xarm_env.FUMBLE}): delete {robot} and rerun to collect them again")
+    elif (v := json.load(open(info_path)).get("benchmark_version")) != xarm_env.BENCHMARK_VERSION:
+        raise ValueError(f"{robot} holds demos of benchmark version {v}, not {xarm_env.BENCHMARK_VERSION} "
+                         f"(xarm_env.BENCHMARK_VERSION): delete {robot} and rerun to collect them again")
     if not cfg.no_ego and not os.path.exists(os.path.join(ego, "info.json")):
         print(f"no egocentric clips in {ego}: generating {cfg.ego_episodes}", file=sys.stderr)
         xarm_env.collect_ego(ego, cfg.ego_episodes)

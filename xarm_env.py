@@ -70,6 +70,7 @@ FUMBLE = 0.3  # probability that a demo of FUMBLE_TASKS starts with a missed fir
 # Tasks whose first grasp can be fumbled: the drawer's handle sits against the
 # cabinet, and a grasp beside it pushes the arm into the cabinet instead of missing.
 FUMBLE_TASKS = ("pick_place", "stack", "insert")
+BENCHMARK_VERSION = 3  # written into info.json; bumped whenever a scene or expert change makes old demos wrong
 EVAL_SEED_OFFSET = 1_000_000  # demos use seeds from 0, evaluation from here: never the same layout
 PICK_PLACE_BLOCKS = 2  # the named block and one distractor, colours drawn from COLORS
 COLORS = {"red": (0.85, 0.15, 0.12), "green": (0.15, 0.7, 0.2),
@@ -242,7 +243,9 @@ def _task_xml(task):
             f'<geom name="block_{c}" {cube} rgba="{_fmt(COLORS[c])} 1"/></body>'
             for i, c in enumerate(("red", "green")))
     if task == "drawer":
-        # Cabinet opening faces -x (the robot); the drawer slides out along -x.
+        # Cabinet opening faces -x (the robot); the drawer slides out along -x. The handle
+        # stands 6 cm off the drawer's front: at 4 cm, a policy's approach 10-15 mm too far
+        # in landed the outer finger on the cabinet top (most of its failed drawer episodes).
         wall = 'class="object" rgba="0.55 0.4 0.3 1"'
         return f"""
         <body name="cabinet" pos="0.62 0 0">
@@ -256,9 +259,9 @@ def _task_xml(task):
             <geom class="object" type="box" size="0.006 0.12 0.06" pos="-0.1 0 0.07" rgba="0.75 0.6 0.45 1"/>
             <geom class="object" type="box" size="0.09 0.004 0.03" pos="0 0.107 0.05" rgba="0.7 0.55 0.4 1"/>
             <geom class="object" type="box" size="0.09 0.004 0.03" pos="0 -0.107 0.05" rgba="0.7 0.55 0.4 1"/>
-            <geom class="object" type="box" size="0.018 0.006 0.006" pos="-0.118 0.045 0.08" rgba="0.2 0.2 0.2 1"/>
-            <geom class="object" type="box" size="0.018 0.006 0.006" pos="-0.118 -0.045 0.08" rgba="0.2 0.2 0.2 1"/>
-            <geom name="handle" class="object" type="capsule" size="0.008" fromto="-0.14 -0.05 0.08 -0.14 0.05 0.08"
+            <geom class="object" type="box" size="0.025 0.006 0.006" pos="-0.131 0.045 0.08" rgba="0.2 0.2 0.2 1"/>
+            <geom class="object" type="box" size="0.025 0.006 0.006" pos="-0.131 -0.045 0.08" rgba="0.2 0.2 0.2 1"/>
+            <geom name="handle" class="object" type="capsule" size="0.008" fromto="-0.16 -0.05 0.08 -0.16 0.05 0.08"
                   rgba="0.15 0.15 0.15 1"/>
           </body>
         </body>"""
@@ -1067,7 +1070,7 @@ def collect_demos(out_dir="data/robot", episodes_per_task=50, tasks=TASKS, seed=
     stats["observation.images"] = {"min": 0, "max": 255}
     n = len(jobs) * episodes_per_task
     _atomic_json(meta_path, {
-        "fps": CONTROL_HZ, "image_size": image_size, "episodes": n, "tasks": list(tasks),
+        "benchmark_version": BENCHMARK_VERSION, "fps": CONTROL_HZ, "image_size": image_size, "episodes": n, "tasks": list(tasks),
         "episodes_per_task": episodes_per_task, "seeds": kept_seeds, "action_noise": noise,
         "fumble": fumble, "fumble_tasks": [t for t in tasks if t in FUMBLE_TASKS],
         "features": {"observation.images.base": "uint8 (T,H,W,3)", "observation.images.wrist": "uint8 (T,H,W,3)",

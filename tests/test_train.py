@@ -127,13 +127,13 @@ def test_lawa_without_data_for_its_tokenizer_fails_with_one_line(tmp_path):
 
 
 def test_demos_of_an_older_benchmark_fail_with_one_line(tmp_path):
-    """A data/robot without this benchmark's fumbled demos is not silently trained on."""
+    """A data/robot collected by an older benchmark (other scenes or expert) is not silently trained on."""
     (tmp_path / "old" / "robot").mkdir(parents=True)
     (tmp_path / "old" / "robot" / "info.json").write_text(json.dumps({"fps": 10, "episodes": 8}))
     p = run_script("train.py", "--mode", "fast", "--preset", "tiny", "--data", str(tmp_path / "old"),
                    "--runs", str(tmp_path / "runs"), "--no-ego", check=False)
     last = p.stderr.strip().splitlines()[-1]
-    assert p.returncode == 1 and last.startswith("error:") and "fumbled" in last and "delete" in last
+    assert p.returncode == 1 and last.startswith("error:") and "version None" in last and "delete" in last
 
 
 def test_boolean_flags_mean_what_they_say():

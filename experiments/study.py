@@ -102,27 +102,27 @@ def study(out, budget_name="default", data="data"):
     # (name, estimated seconds, function) for every job; estimates only drive the ETA.
     jobs = []
     for name, j in _pretraining_jobs(cells).items():
-        # measured steps/s (the faster machine, recovery demos): tokenizer 3.1, video 5.5
+        # measured steps/s (the faster machine, benchmark version 3): tokenizer 3.1, video 4.6
         steps = b[j["stage"] + "_steps"]
-        jobs.append((f"pretrain {name}", steps / 3.1 if j["stage"] == "tokenizer" else steps / 5.5,
+        jobs.append((f"pretrain {name}", steps / 3.1 if j["stage"] == "tokenizer" else steps / 4.6,
                      lambda name=name, j=j, steps=steps: _pretrain(name, {**common, **j, "steps": steps})))
     for name, c in cells.items():
-        # measured (the faster machine, recovery demos and their episode limits): policy
-        # steps/s per mode, loading (latent targets for lawa), about 1.5 s per evaluated
-        # episode, 0.2 s per heading seed
-        est = b["policy_steps"] / {"fast": 3.2, "joint": 3.0, "lawa": 2.4}[c["mode"]]
-        est += (25 if c["mode"] == "lawa" else 10) + len(b["tasks"]) * (1.5 * b["episodes"] + 0.2 * b["heading_episodes"])
+        # measured (the faster machine, benchmark version 3, 2 actions executed per
+        # chunk): policy steps/s per mode, loading (latent targets for lawa), about 1.8 s
+        # per evaluated episode, 0.2 s per heading seed
+        est = b["policy_steps"] / {"fast": 3.4, "joint": 3.5, "lawa": 2.7}[c["mode"]]
+        est += (25 if c["mode"] == "lawa" else 10) + len(b["tasks"]) * (1.8 * b["episodes"] + 0.2 * b["heading_episodes"])
         jobs.append((f"cell {name}", est, lambda name=name, c=c: _study_cell(name, c, b, common, cell_dir)))
     # Latency does not depend on the weights: random-init models at the default config
     # (no <runs>/<mode>/ckpt.pt exists under the study's runs, which are named by cell).
     jobs.append(("latency", 20, lambda: _study_extra(out, "latency", lambda: evaluate.latency(runs, b["latency_chunks"])[0])))
     full = {m: tables["table1"][(m, 1.0)][0] for m in wam.MODES}
     for kind in ("gaussian", "shuffle"):
-        jobs.append((f"latent {kind}", 1.7 * len(b["tasks"]) * b["episodes"] * len(b["seeds"]),  # 1.7 s per episode (LAWA's unperturbed rate)
+        jobs.append((f"latent {kind}", 2.2 * len(b["tasks"]) * b["episodes"] * len(b["seeds"]),  # 2.2 s per episode (LAWA's unperturbed rate)
                      lambda kind=kind: _study_extra(out, f"intervention_{kind}", lambda: _study_intervention(
                          tables["table1"][("lawa", 1.0)], kind, b, out))))
-    # 2.0 s per perturbed episode (the modes' unperturbed 1.2-1.7 s, raised: perturbed episodes fail, so run longer)
-    jobs.append(("perturbations", 2.0 * 3 * len(xarm_env.PERTURBATIONS) * len(b["tasks"]) * b["perturb_episodes"],
+    # 2.5 s per perturbed episode (the modes' unperturbed 1.8 s on average, raised: perturbed episodes fail, so run longer)
+    jobs.append(("perturbations", 2.5 * 3 * len(xarm_env.PERTURBATIONS) * len(b["tasks"]) * b["perturb_episodes"],
                  lambda: _study_extra(out, "perturb", lambda: _study_perturb(full, b, runs))))
     remaining = sum(e for _, e, _ in jobs)
     # Seconds spent per job, summed over every run of the command (a resumed job adds

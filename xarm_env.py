@@ -67,8 +67,9 @@ JOINT_RANGES = np.array([
 TASKS = ("pick_place", "stack", "drawer", "insert")
 MAX_STEPS = {"pick_place": 100, "stack": 100, "drawer": 80, "insert": 160}  # 1.9-2.7x the expert's longest unfumbled demo
 FUMBLE = 0.3  # probability that a demo of FUMBLE_TASKS starts with a missed first grasp (Expert._plan_fumble)
-# Tasks whose first grasp can be fumbled: the drawer's handle sits against the
-# cabinet, and a grasp beside it pushes the arm into the cabinet instead of missing.
+# Tasks whose first grasp can be fumbled. Not the drawer: with its handle 4 cm off the
+# front, a grasp beside it pushed the arm into the cabinet instead of missing (not
+# tried again since the handle stands 6 cm off).
 FUMBLE_TASKS = ("pick_place", "stack", "insert")
 BENCHMARK_VERSION = 3  # written into info.json; bumped whenever a scene or expert change makes old demos wrong
 EVAL_SEED_OFFSET = 1_000_000  # demos use seeds from 0, evaluation from here: never the same layout

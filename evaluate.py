@@ -31,7 +31,7 @@ import wam
 import xarm_env
 
 DEFAULT_EPISODES = 20  # per mode and task: 3 modes x 4 tasks x 20 fits in 10 minutes on 2 cores
-EXEC_STEPS = 2         # actions executed per predicted chunk of 8 (receding horizon; 4 gave insert 36% against 66%)
+EXEC_STEPS = 2         # actions executed per predicted chunk of 8 (receding horizon; at 4 one LAWA's insert fell 66% -> 36%)
 
 
 # ----------------------------------------------------------------------------

@@ -510,12 +510,14 @@ def action_probe(episodes, features, stride, ridge=1.0, fit_fraction=0.8):
             x, ts = features(ep)
             if len(ts) == 0:  # shorter than one transition
                 continue
-            # What the robot did: the change of the commanded pose (state 12:16) in action
-            # units, i.e. the sum of the executed actions. Not the recorded labels: a demo
-            # executes them with noise, and a fumble executes something else entirely.
-            pose = ep["observation.state"][:, 12:16] / PROBE_ACTION_SCALE
+            # What the robot did: the change of the commanded pose in action units, i.e. the
+            # sum of the executed actions. Not the recorded labels: a demo executes them
+            # with noise, and a fumble executes something else entirely.
+            pose = ep["observation.state"][:, xarm_env.STATE_COMMAND_POSE]
             moved = pose[ts + stride] - pose[ts]                                         # (n, 4)
-            grip = ep["observation.state"][:, 16]                                      # the gripper command
+            moved[:, 3] = (moved[:, 3] + np.pi) % (2 * np.pi) - np.pi                   # yaw across +-pi
+            moved = moved / PROBE_ACTION_SCALE
+            grip = ep["observation.state"][:, xarm_env.STATE_GRIPPER_COMMAND]
             change = np.sign(np.round(grip[ts + stride] - grip[ts], 3)).astype(int) + 1  # 0 opens, 1 no, 2 closes
             for store, v in zip(split["fit" if i < n_fit else "test"], (x, moved, change)):
                 store.append(v)

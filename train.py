@@ -146,6 +146,11 @@ def load_checkpoint(path):
         raise ValueError(f"corrupt or unreadable checkpoint {path}: {reason}") from None
 
 
+def read_json(path):
+    with open(path) as f:
+        return json.load(f)
+
+
 def write_json(path, obj):
     if torch.distributed.is_initialized() and torch.distributed.get_rank() != 0:
         return  # one writer per run
@@ -351,7 +356,7 @@ def ensure_data(cfg):
     if not os.path.exists(info_path):
         print(f"no demos in {robot}: collecting {cfg.episodes_per_task} per task", file=sys.stderr)
         xarm_env.collect_demos(robot, cfg.episodes_per_task)
-    elif (v := json.load(open(info_path)).get("benchmark_version")) != xarm_env.BENCHMARK_VERSION:
+    elif (v := read_json(info_path).get("benchmark_version")) != xarm_env.BENCHMARK_VERSION:
         raise ValueError(f"{robot} holds demos of benchmark version {v}, not {xarm_env.BENCHMARK_VERSION} "
                          f"(xarm_env.BENCHMARK_VERSION): delete {robot} and rerun to collect them again")
     if not cfg.no_ego and not os.path.exists(os.path.join(ego, "info.json")):

@@ -57,6 +57,8 @@ CAMERAS = ("base", "wrist")
 # controller tracks: target xyz (3), target yaw (1), gripper command (1). A real
 # xArm reports both; the experts act on the commanded pose, so it must be observed.
 STATE_DIM = 17
+STATE_COMMAND_POSE = slice(12, 16)  # target xyz, target yaw: where the executed actions have put the command
+STATE_GRIPPER_COMMAND = 16
 ACTION_DIM = 5  # dx, dy, dz, dyaw, gripper
 
 HOME_Q = np.array([0.0, -0.247, 0.0, 0.909, 0.0, 1.15644, 0.0])

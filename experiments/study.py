@@ -128,7 +128,7 @@ def study(out, budget_name="default", data="data"):
     # Seconds spent per job, summed over every run of the command (a resumed job adds
     # its new time), so the study's total cost is known however often it was interrupted.
     timing_path = os.path.join(out, "timing.json")
-    timing = json.load(open(timing_path)) if os.path.exists(timing_path) else {}
+    timing = train.read_json(timing_path) if os.path.exists(timing_path) else {}
     ran_est, ran_s, t0 = 0.0, 0.0, time.time()
     print(f"study ({budget_name}): {len(cells)} policies, {len(jobs)} jobs, estimated "
           f"{remaining / 3600:.1f} h on 2 cores; results in {out}/", file=sys.stderr)
@@ -201,7 +201,7 @@ def _study_intervention(names, kind, b, out):
     (the same policy, seeds and policy noise), so only the intervention is rolled out."""
     res = {"unperturbed": [], kind: []}
     for name in names:
-        cell = json.load(open(os.path.join(out, "cells", name + ".json")))
+        cell = train.read_json(os.path.join(out, "cells", name + ".json"))
         res["unperturbed"].append(cell["success"]["average"]["pc_success"])
         model, _ = train.load_policy(os.path.join(out, "runs", name, "ckpt.pt"))
         recs = evaluate.evaluate_success({"lawa": model}, b["tasks"], b["episodes"], xarm_env.EVAL_SEED_OFFSET,
@@ -231,14 +231,14 @@ def study_results(out, cells, tables, b):
     for name in cells:
         path = os.path.join(out, "cells", name + ".json")
         if os.path.exists(path):
-            cell = json.load(open(path))
+            cell = train.read_json(path)
             sr[name] = cell["success"]["average"]["pc_success"]
             per_task[name] = {t: cell["success"][t]["pc_success"] for t in b["tasks"]}
             heading[name], blind = cell["heading"], cell["heading_blind"]  # blind: the same seeds in every cell
     extra = {}
     for name in ("latency", "intervention_gaussian", "intervention_shuffle", "perturb"):
         path = os.path.join(out, "cells", name + ".json")
-        extra[name] = json.load(open(path)) if os.path.exists(path) else None
+        extra[name] = train.read_json(path) if os.path.exists(path) else None
     fmt = lambda v: f"{v[0]:.1f} ± {v[1]:.1f}" if isinstance(v, tuple) else ("—" if v is None else f"{v:.1f}")
     get = sr.get
     # A cell's held-out heading averaged over the tasks (None before the cell has run).
@@ -330,7 +330,7 @@ def study_results(out, cells, tables, b):
         md.append(f"\n{b['perturb_episodes']} episodes per task, mode and perturbation.\n")
     timing_path = os.path.join(out, "timing.json")
     if os.path.exists(timing_path):
-        timing = json.load(open(timing_path))
+        timing = train.read_json(timing_path)
         md.append(f"Total time of the study's jobs: {sum(timing.values()) / 3600:.2f} h "
                   f"(`timing.json`: seconds per job, summed over every run of the command).\n")
     text = "\n".join(md) + "\n"

@@ -160,15 +160,19 @@ def test_latent_use_diagnostic(tiny_runs, tmp_path):
 
 def _probe_episodes(n=20, T=30, seed=0):
     """Synthetic demos: random executed actions, integrated into the commanded pose
-    (state 12:16); recorded labels that differ from them (as with the demos' noise and
-    fumbles); a gripper command that closes once mid-episode."""
+    (its yaw starting near pi, so it wraps to -pi); recorded labels that differ from
+    them (as with the demos' noise and fumbles); a gripper command that closes once
+    mid-episode."""
     rng = np.random.default_rng(seed)
     eps = []
     for i in range(n):
         executed = rng.uniform(-1, 1, (T, 4))
-        state = np.zeros((T, 17), np.float32)
-        state[1:, 12:16] = np.cumsum(executed[:-1], 0) * evaluate.PROBE_ACTION_SCALE
-        state[T // 2:, 16] = 1.0
+        pose = np.zeros((T, 4))
+        pose[1:] = np.cumsum(executed[:-1], 0) * evaluate.PROBE_ACTION_SCALE
+        pose[:, 3] = (pose[:, 3] + np.pi - 0.1 + np.pi) % (2 * np.pi) - np.pi  # the yaw a robot reports
+        state = np.zeros((T, xarm_env.STATE_DIM), np.float32)
+        state[:, xarm_env.STATE_COMMAND_POSE] = pose
+        state[T // 2:, xarm_env.STATE_GRIPPER_COMMAND] = 1.0
         labels = np.concatenate([executed + rng.normal(0, 1, (T, 4)), np.zeros((T, 1))], 1)
         eps.append({"task": np.array(["a" if i % 2 else "b"] * T), "action": labels.astype(np.float32),
                     "observation.state": state, "executed": executed})
@@ -177,21 +181,23 @@ def _probe_episodes(n=20, T=30, seed=0):
 
 def test_action_probe_scores_known_answers():
     """Features that are the summed executed actions (and the gripper's change) score R^2 1
-    and accuracy 1; the recorded labels' sums score less; features of pure noise score R^2
-    about 0 on held-out demos."""
+    (yaw included, across the wrap at pi) and accuracy 1; the recorded labels' sums score
+    less; features of pure noise score R^2 about 0 on held-out demos."""
     stride, eps = 2, _probe_episodes()
 
     def summed(key):
         def features(ep):
             ts = np.arange(0, len(ep["action"]) - stride, evaluate.PROBE_EVERY)
-            moved = np.stack([ep[key][t:t + stride, :3].sum(0) for t in ts])
-            closes = (ep["observation.state"][ts + stride, 16] > ep["observation.state"][ts, 16])[:, None]
+            moved = np.stack([ep[key][t:t + stride, :4].sum(0) for t in ts])
+            grip = ep["observation.state"][:, xarm_env.STATE_GRIPPER_COMMAND]
+            closes = (grip[ts + stride] > grip[ts])[:, None]
             return np.concatenate([moved, closes], 1), ts
         return features
 
     truth = summed("executed")
     exact = evaluate.action_probe(eps, truth, stride, ridge=1e-6)
     assert exact["r2"] == pytest.approx(1, abs=1e-4) and exact["gripper_acc"] == 1.0
+    assert exact["r2_yaw"] == pytest.approx(1, abs=1e-4)
     assert exact["gripper_majority"] < 1.0  # some transitions close the gripper
     assert evaluate.action_probe(eps, summed("action"), stride, ridge=1e-6)["r2"] < 0.8  # labels: not what was done
     rng = np.random.default_rng(1)

@@ -51,6 +51,7 @@ class TrainConfig:
     no_ego: bool = False            # robot video only (egocentric-pre-training ablation, Table 3)
     ego_fraction: float = 1.0       # fraction of the ego clips used (Figure 6)
     robot_share: float = 0.2        # share of robot clips among video samples (rebalancing)
+    codebook_size: int = tok.TokenizerConfig.codebook_size  # K, the tokenizer's codebook entries
     aux: str = "mask"               # tokenizer auxiliary head: mask | flow | none (Table 7)
     aux_grad: float = 0.0           # share of the aux loss's gradient reaching the latent (paper: 1)
     encoder: str = "vit"            # tokenizer patch encoder: vit | dinov2 (frozen, from --dinov2-dir)
@@ -94,7 +95,7 @@ def instruction_vocabulary():
 def model_configs(cfg, vocab):
     """Tokenizer and WAM configs for the preset."""
     t = tok.TokenizerConfig(aux=cfg.aux, aux_grad=cfg.aux_grad, encoder=cfg.encoder, dinov2_dir=cfg.dinov2_dir,
-                            perceptual=cfg.perceptual)
+                            perceptual=cfg.perceptual, codebook_size=cfg.codebook_size)
     w = wam.WAMConfig(mode=cfg.mode, vocab=vocab, state_dim=xarm_env.STATE_DIM,
                       tau_shift_latent=cfg.tau_shift, tau_shift_action=cfg.tau_shift, lambda_video=cfg.lambda_video,
                       lambda_latent=cfg.lambda_latent,
@@ -112,7 +113,8 @@ def _ego_suffix(cfg):
 
 
 def tokenizer_name(cfg):
-    return ("tokenizer" + _ego_suffix(cfg) + ("" if cfg.aux == "mask" else f"_{cfg.aux}")
+    K = "" if cfg.codebook_size == tok.TokenizerConfig.codebook_size else f"_k{cfg.codebook_size}"
+    return ("tokenizer" + _ego_suffix(cfg) + K + ("" if cfg.aux == "mask" else f"_{cfg.aux}")
             + (f"_grad{cfg.aux_grad:g}" if cfg.aux_grad and cfg.aux != "none" else ""))
 
 
@@ -486,6 +488,8 @@ def _start(sampler, si):
 
 
 def load_tokenizer(path):
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"no tokenizer at {path}: train one with python train.py --stage tokenizer")
     state = load_checkpoint(path)
     if not state.get("done", False):
         raise ValueError(f"tokenizer checkpoint {path} is from an unfinished run; finish it with "
@@ -728,6 +732,7 @@ def parse_config(argv=None):
               (0 < cfg.ego_fraction <= 1, f"--ego-fraction must be in (0, 1], got {cfg.ego_fraction}"),
               (cfg.aux in ("mask", "flow", "none"), f"unknown --aux {cfg.aux!r}; choose mask, flow or none"),
               (0 <= cfg.aux_grad <= 1, f"--aux-grad must be in [0, 1], got {cfg.aux_grad}"),
+              (cfg.codebook_size >= 2, f"--codebook-size must be >= 2, got {cfg.codebook_size}"),
               (cfg.encoder in ("vit", "dinov2"), f"unknown --encoder {cfg.encoder!r}; choose vit or dinov2"),
               (cfg.perceptual in ("ssim", "lpips"), f"unknown --perceptual {cfg.perceptual!r}; choose ssim or lpips"),
               (cfg.preset in DEFAULT_STEPS, f"unknown --preset {cfg.preset!r}; choose default or tiny"),

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 import evaluate
-from experiments import study
+from experiments import study, tokenizer_probe
 import tokenizer
 import wam
 import xarm_env
@@ -109,7 +109,7 @@ def test_imagine_and_tokenizer(tiny_runs, tiny_data, tmp_path):
                    "--out", str(tmp_path))
     res = _last_json(p)
     keys = {"l1_true", "l1_shuffled", "l1_copy", "mask_iou", "mask_iou_copy", "code_usage", "perplexity"}
-    probe = {f"action_probe{k}_{m}" for k in ("", "_untrained", "_pixels") for m in ("r2", "r2_xyz", "gripper_acc")}
+    probe = {f"action_probe{k}_{m}" for k in ("", "_continuous", "_untrained", "_pixels") for m in ("r2", "r2_xyz", "gripper_acc")}
     assert keys | probe | {"sources", "action_probe_gripper_majority"} == set(res)
     assert all(keys == set(r) for r in res["sources"].values()) and set(res["sources"]) == {"robot", "ego"}
 
@@ -168,7 +168,7 @@ def _probe_episodes(n=20, T=30, seed=0):
     for i in range(n):
         executed = rng.uniform(-1, 1, (T, 4))
         pose = np.zeros((T, 4))
-        pose[1:] = np.cumsum(executed[:-1], 0) * evaluate.PROBE_ACTION_SCALE
+        pose[1:] = np.cumsum(executed[:-1], 0) * tokenizer_probe.PROBE_ACTION_SCALE
         pose[:, 3] = (pose[:, 3] + np.pi - 0.1 + np.pi) % (2 * np.pi) - np.pi  # the yaw a robot reports
         state = np.zeros((T, xarm_env.STATE_DIM), np.float32)
         state[:, xarm_env.STATE_COMMAND_POSE] = pose
@@ -187,7 +187,7 @@ def test_action_probe_scores_known_answers():
 
     def summed(key):
         def features(ep):
-            ts = np.arange(0, len(ep["action"]) - stride, evaluate.PROBE_EVERY)
+            ts = np.arange(0, len(ep["action"]) - stride, tokenizer_probe.PROBE_EVERY)
             moved = np.stack([ep[key][t:t + stride, :4].sum(0) for t in ts])
             grip = ep["observation.state"][:, xarm_env.STATE_GRIPPER_COMMAND]
             closes = (grip[ts + stride] > grip[ts])[:, None]
@@ -195,13 +195,13 @@ def test_action_probe_scores_known_answers():
         return features
 
     truth = summed("executed")
-    exact = evaluate.action_probe(eps, truth, stride, ridge=1e-6)
+    exact = tokenizer_probe.action_probe(eps, truth, stride, ridge=1e-6)
     assert exact["r2"] == pytest.approx(1, abs=1e-4) and exact["gripper_acc"] == 1.0
     assert exact["r2_yaw"] == pytest.approx(1, abs=1e-4)
     assert exact["gripper_majority"] < 1.0  # some transitions close the gripper
-    assert evaluate.action_probe(eps, summed("action"), stride, ridge=1e-6)["r2"] < 0.8  # labels: not what was done
+    assert tokenizer_probe.action_probe(eps, summed("action"), stride, ridge=1e-6)["r2"] < 0.8  # labels: not what was done
     rng = np.random.default_rng(1)
-    noise = evaluate.action_probe(eps, lambda ep: (rng.normal(size=(len(truth(ep)[1]), 8)), truth(ep)[1]), stride)
+    noise = tokenizer_probe.action_probe(eps, lambda ep: (rng.normal(size=(len(truth(ep)[1]), 8)), truth(ep)[1]), stride)
     assert abs(noise["r2"]) < 0.1 and noise["gripper_acc"] == pytest.approx(noise["gripper_majority"], abs=0.05)
 
 
@@ -249,6 +249,9 @@ def test_missing_and_corrupt_checkpoints(tmp_path):
     assert p.returncode == 1 and "corrupt" in last and "ckpt.pt" in last
     p = run_script("evaluate.py", "--perturb", "earthquake", check=False)
     assert p.returncode == 2 and "unknown perturbation" in p.stderr
+    p = run_script("experiments/tokenizer_probe.py", "--runs", str(tmp_path), check=False)
+    last = p.stderr.strip().splitlines()[-1]
+    assert p.returncode == 1 and "python train.py --stage tokenizer" in last
 
 
 def test_study_plan_covers_the_papers_comparisons():

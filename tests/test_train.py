@@ -113,6 +113,7 @@ def test_torchrun_two_cpu_processes(tiny_data, tiny_runs, tmp_path):
     (["--stage", "everything"], "unknown --stage"),
     (["--lr=-1"], "--lr must be >= 0"),
     (["--tau-shift", "0"], "--tau-shift must be > 0"),
+    (["--codebook-size", "1"], "--codebook-size must be >= 2"),
 ])
 def test_bad_options_fail_with_one_clear_line(args, message):
     p = run_script("train.py", *args, check=False)
@@ -150,6 +151,15 @@ def test_equals_syntax_and_data_fraction():
     eps = [{"task": np.array([t])} for t in ["a"] * 10 + ["b"] * 20]
     picked = train.select_demos(eps, 0.1)
     assert [str(e["task"][0]) for e in picked] == ["a"] + ["b"] * 2
+
+
+def test_codebook_size_reaches_the_tokenizer_and_names_its_run():
+    """--codebook-size K builds a tokenizer of K codes in runs/tokenizer_kK, where a lawa
+    policy of the same K looks for it; the default K keeps runs/tokenizer."""
+    cfg = train.parse_config(["--mode", "lawa", "--codebook-size", "32"])
+    tcfg, _ = train.model_configs(cfg, [])
+    assert tcfg.codebook_size == 32 and train.tokenizer_name(cfg) == "tokenizer_k32"
+    assert train.tokenizer_name(train.parse_config([])) == "tokenizer"
 
 
 def test_policy_samples_line_up_in_time():

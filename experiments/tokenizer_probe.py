@@ -1,0 +1,180 @@
+"""How much of the robot's motion do the latent actions carry? The tokenizer's held-out
+metrics and the action probe (Method, "Latent Action Tokenizer": the codes "must
+retain transition information that cannot be inferred from static appearance").
+
+  python experiments/tokenizer_probe.py --json      # about 1 min; alias: python evaluate.py --tokenizer
+
+On the held-out tenth of each video source: next-frame L1 of the forward decoder with
+the true latent, with latents shuffled across the batch and of copying the previous
+frame; mask IoU beside the copy-oracle (the previous frame's true mask); usage and
+perplexity of the codes. Then the action probe, the standard test of latent actions:
+a ridge regression from a robot transition's hard latent to what the robot did in the
+steps it spans, R^2 on held-out demos, beside two baselines through the same probe (an
+untrained tokenizer, the pooled pixel difference).
+"""
+import argparse
+import dataclasses
+import json
+import os
+import sys
+
+import numpy as np
+import torch
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # the repository root
+import tokenizer as tok  # noqa: E402  (after the path: run as python experiments/tokenizer_probe.py)
+import train  # noqa: E402
+import xarm_env  # noqa: E402
+
+
+def tokenizer_metrics(path, data="data", batches=8):
+    model = train.load_tokenizer(path)
+    state = train.load_checkpoint(path)
+    trained = json.loads(state.get("sources", "{}"))
+    episodes = xarm_env.load_dataset(os.path.join(data, "robot"))  # read once: the val clips and the probe
+    sources = train.load_sources(os.path.join(data, "robot"), os.path.join(data, "ego"), split="val",
+                                 use_ego="ego" in trained, robot_episodes=episodes)
+    for s in sources:  # the strides and weights the tokenizer was trained with
+        if s.name in trained:
+            s.stride, s.weight = trained[s.name]["stride"], trained[s.name]["weight"]
+        else:
+            s.weight = 1.0 / len(sources)
+    sampler = tok.ClipSampler(sources, model.cfg.clip_frames, seed=123)
+    torch.manual_seed(0)
+    res = tok.evaluate_tokenizer(model, sampler, batches=batches)
+    res["sources"] = {}
+    for s in sources:  # the same metrics per source: the policy only ever sees robot clips
+        torch.manual_seed(0)
+        one = tok.ClipSampler([dataclasses.replace(s, weight=1.0)], model.cfg.clip_frames, seed=123)
+        res["sources"][s.name] = tok.evaluate_tokenizer(model, one, batches=batches)
+    torch.manual_seed(0)  # the untrained baseline: the same architecture at its initialisation
+    untrained = tok.LatentActionTokenizer(model.cfg).eval()
+    for key, feats in (("action_probe", lambda e: probe_features(model, e)),
+                       ("action_probe_continuous", lambda e: probe_features(model, e, hard=False)),
+                       ("action_probe_untrained", lambda e: probe_features(untrained, e)),
+                       ("action_probe_pixels", lambda e: pixel_difference_features(e, model.cfg.robot_stride))):
+        probe = action_probe(episodes, feats, model.cfg.robot_stride)
+        res[key + "_r2"], res[key + "_r2_xyz"] = probe["r2"], probe["r2_xyz"]
+        res[key + "_gripper_acc"] = probe["gripper_acc"]
+    res["action_probe_gripper_majority"] = probe["gripper_majority"]
+    return res
+
+
+# The action probe (the standard test of latent actions): does the latent of a robot
+# transition o_t -> o_{t+s} say what the robot did in those s steps? A ridge regression
+# from the transition's features to the summed actions, fit on the first 80% of each
+# task's demos and scored (R^2) on the rest.
+PROBE_EVERY = 2  # a transition starting at every 2nd control step (neighbours are near-duplicates)
+
+
+def probe_clips(ep, stride, frames_per_clip):
+    """The clips o_t, o_{t+s}, ... of an episode for every probed t (those the policy's
+    latent targets are made of), and those t: only transitions inside the episode."""
+    T = len(ep["action"])
+    ts = np.arange(0, T - stride, PROBE_EVERY)
+    idx = train.clip_index(ts, stride, frames_per_clip, T)
+    frames = torch.as_tensor(ep["observation.images.base"]).permute(0, 3, 1, 2).float() / 255
+    return frames[torch.as_tensor(idx)], ts                                            # (n, F, 3, H, W)
+
+
+@torch.no_grad()
+def probe_features(tokenizer, ep, hard=True):
+    """The hard latent of each probed transition (its first in the clip), L x d_q flattened;
+    hard=False: the compressed h_k before its nearest code replaces it (what quantisation keeps)."""
+    clips, ts = probe_clips(ep, tokenizer.cfg.robot_stride, tokenizer.cfg.clip_frames)
+    h = tokenizer.encode(clips)[1] if hard else tokenizer.nsvq.project(tokenizer.transitions(clips))
+    return h[:, 0].flatten(1).numpy(), ts                                              # (n, L * d_q)
+
+
+def pixel_difference_features(ep, stride, pool=4):
+    """Baseline: the 4x-pooled pixel difference o_{t+s} - o_t (16 x 16 x 3 at 64x64)."""
+    clips, ts = probe_clips(ep, stride, 2)
+    diff = torch.nn.functional.avg_pool2d(clips[:, 1] - clips[:, 0], pool)
+    return diff.flatten(1).numpy(), ts
+
+
+PROBE_ACTION_SCALE = np.array([xarm_env.MAX_DPOS] * 3 + [xarm_env.MAX_DYAW], np.float32)  # m, m, m, rad per unit action
+
+
+def action_probe(episodes, features, stride, ridge=1.0, fit_fraction=0.8):
+    """R^2 on held-out demos of a ridge regression from features(ep) -> (n, d) to the executed
+    dx, dy, dz, dyaw summed over the s steps of each transition (r2: mean over dx, dy, dz), and
+    the accuracy of the gripper's change (closes / opens / neither) from the same features."""
+    by_task = {}
+    for ep in episodes:
+        by_task.setdefault(str(ep["task"][0]), []).append(ep)
+    split = {"fit": ([], [], []), "test": ([], [], [])}
+    for eps in by_task.values():
+        n_fit = max(1, min(len(eps) - 1, int(round(fit_fraction * len(eps)))))  # >= 1 held out where 2 exist
+        for i, ep in enumerate(eps):
+            x, ts = features(ep)
+            if len(ts) == 0:  # shorter than one transition
+                continue
+            # What the robot did: the change of the commanded pose in action units, i.e. the
+            # sum of the executed actions. Not the recorded labels: a demo executes them
+            # with noise, and a fumble executes something else entirely.
+            pose = ep["observation.state"][:, xarm_env.STATE_COMMAND_POSE]
+            moved = pose[ts + stride] - pose[ts]                                         # (n, 4)
+            moved[:, 3] = (moved[:, 3] + np.pi) % (2 * np.pi) - np.pi                   # yaw across +-pi
+            moved = moved / PROBE_ACTION_SCALE
+            grip = ep["observation.state"][:, xarm_env.STATE_GRIPPER_COMMAND]
+            change = np.sign(np.round(grip[ts + stride] - grip[ts], 3)).astype(int) + 1  # 0 opens, 1 no, 2 closes
+            for store, v in zip(split["fit" if i < n_fit else "test"], (x, moved, change)):
+                store.append(v)
+    if not split["fit"][0] or not split["test"][0]:
+        raise ValueError("the action probe needs at least two demos of a task, one to fit and one to score")
+    (xf, yf, cf), (xt, yt, ct) = [[np.concatenate(v) for v in split[k]] for k in ("fit", "test")]
+    mu, sd = xf.mean(0), xf.std(0) + 1e-6
+    xf, xt = (xf - mu) / sd, (xt - mu) / sd
+    xf, xt = [np.concatenate([x, np.ones((len(x), 1))], 1) for x in (xf, xt)]
+    targets = np.concatenate([yf, np.eye(3)[cf]], 1)                                   # (n, 4 + 3)
+    w = np.linalg.solve(xf.T @ xf + ridge * np.eye(xf.shape[1]), xf.T @ targets)
+    pred = xt @ w
+    r2 = 1 - ((pred[:, :4] - yt) ** 2).sum(0) / ((yt - yt.mean(0)) ** 2).sum(0)
+    return {"r2": float(r2[:3].mean()), "r2_xyz": [round(float(v), 4) for v in r2[:3]], "r2_yaw": float(r2[3]),
+            "gripper_acc": float((pred[:, 4:].argmax(1) == ct).mean()),
+            "gripper_majority": float(np.bincount(ct, minlength=3).max() / len(ct))}
+
+
+def tokenizer_table(ckpt, data, out):
+    """Print the metrics of `ckpt` on the held-out clips of `data` as tables; write
+    <out>/tokenizer_metrics.json."""
+    res = tokenizer_metrics(ckpt, data)
+    keys = [k for k in res if k != "sources" and not k.startswith("action_probe")]
+    print("| clips | " + " | ".join(keys) + " |\n|---|" + "---|" * len(keys))
+    for name, r in [("all (training mix)", res)] + list(res["sources"].items()):
+        print(f"| {name} | " + " | ".join(f"{r[k]:.4f}" for k in keys) + " |")
+    print("\n| action probe (held-out demos) | R^2 (dx, dy, dz mean) | dx, dy, dz | gripper change acc |"
+          "\n|---|---|---|---|")
+    for key, name in (("action_probe", "the tokenizer's latent"), ("action_probe_continuous", "h before quantisation"),
+                      ("action_probe_untrained", "untrained tokenizer"),
+                      ("action_probe_pixels", "pooled pixel difference")):
+        print(f"| {name} | {res[key + '_r2']:.3f} | {', '.join(f'{v:.2f}' for v in res[key + '_r2_xyz'])} | "
+              f"{res[key + '_gripper_acc']:.3f} |")
+    print(f"(gripper: always guessing the most common change scores {res['action_probe_gripper_majority']:.3f})")
+    os.makedirs(out, exist_ok=True)
+    train.write_json(os.path.join(out, "tokenizer_metrics.json"), res)
+    return res
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description="Held-out tokenizer metrics and the action probe.")
+    p.add_argument("--runs", default="runs", help="directory holding <runs>/tokenizer/ckpt.pt")
+    p.add_argument("--tokenizer-ckpt", default="", help="tokenizer checkpoint (default <runs>/tokenizer/ckpt.pt)")
+    p.add_argument("--data", default="data", help="data root: <data>/robot, <data>/ego")
+    p.add_argument("--out", default="", help="output directory (default <runs>/eval)")
+    p.add_argument("--json", action="store_true", help="print a JSON summary as the last line")
+    a = p.parse_args(argv)
+    try:
+        res = tokenizer_table(a.tokenizer_ckpt or os.path.join(a.runs, "tokenizer", "ckpt.pt"), a.data,
+                              a.out or os.path.join(a.runs, "eval"))
+    except (FileNotFoundError, ValueError, RuntimeError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    if a.json:
+        print(json.dumps(res))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -28,6 +28,8 @@ import xarm_env  # noqa: E402
 
 
 def tokenizer_metrics(path, data="data", batches=8):
+    """The metrics of the module docstring for the tokenizer checkpoint at `path`, on the
+    mix it was trained on and per source; then the action probe and its baselines."""
     model = train.load_tokenizer(path)
     state = train.load_checkpoint(path)
     trained = json.loads(state.get("sources", "{}"))

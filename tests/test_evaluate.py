@@ -169,7 +169,8 @@ def _probe_episodes(n=20, T=30, seed=0):
         executed = rng.uniform(-1, 1, (T, 4))
         pose = np.zeros((T, 4))
         pose[1:] = np.cumsum(executed[:-1], 0) * tokenizer_probe.PROBE_ACTION_SCALE
-        pose[:, 3] = (pose[:, 3] + np.pi - 0.1 + np.pi) % (2 * np.pi) - np.pi  # the yaw a robot reports
+        yaw0 = np.pi - 0.1
+        pose[:, 3] = (pose[:, 3] + yaw0 + np.pi) % (2 * np.pi) - np.pi  # reported in [-pi, pi)
         state = np.zeros((T, xarm_env.STATE_DIM), np.float32)
         state[:, xarm_env.STATE_COMMAND_POSE] = pose
         state[T // 2:, xarm_env.STATE_GRIPPER_COMMAND] = 1.0

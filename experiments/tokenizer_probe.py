@@ -12,7 +12,6 @@ a ridge regression from a robot transition's hard latent to what the robot did i
 steps it spans, R^2 on held-out demos, beside two baselines through the same probe (an
 untrained tokenizer, the pooled pixel difference).
 """
-import argparse
 import dataclasses
 import json
 import os
@@ -160,22 +159,10 @@ def tokenizer_table(ckpt, data, out):
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description="Held-out tokenizer metrics and the action probe.")
-    p.add_argument("--runs", default="runs", help="directory holding <runs>/tokenizer/ckpt.pt")
-    p.add_argument("--tokenizer-ckpt", default="", help="tokenizer checkpoint (default <runs>/tokenizer/ckpt.pt)")
-    p.add_argument("--data", default="data", help="data root: <data>/robot, <data>/ego")
-    p.add_argument("--out", default="", help="output directory (default <runs>/eval)")
-    p.add_argument("--json", action="store_true", help="print a JSON summary as the last line")
-    a = p.parse_args(argv)
-    try:
-        res = tokenizer_table(a.tokenizer_ckpt or os.path.join(a.runs, "tokenizer", "ckpt.pt"), a.data,
-                              a.out or os.path.join(a.runs, "eval"))
-    except (FileNotFoundError, ValueError, RuntimeError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 1
-    if a.json:
-        print(json.dumps(res))
-    return 0
+    """The command line is evaluate.py's (--runs, --tokenizer-ckpt, --data, --out, --json):
+    one parser and one error path for both spellings of the command."""
+    import evaluate
+    return evaluate.main(["--tokenizer", *(sys.argv[1:] if argv is None else argv)])
 
 
 if __name__ == "__main__":

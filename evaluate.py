@@ -199,18 +199,19 @@ def evaluate_success(models, tasks, episodes, seed0, perturbation="none", severi
     return records
 
 
+def rate(successes):
+    """Success (%) of a list of booleans, its count and 95% Wilson interval."""
+    return {"pc_success": 100 * float(np.mean(successes)), "n": len(successes),
+            "ci95": [100 * x for x in wilson_interval(sum(successes), len(successes))]}
+
+
 def aggregate(records):
-    """{mode: {task: {success, n, ci}, average: {...}}} in the manner of LeRobot's eval_info."""
+    """{mode: {task: rate, average: rate}} in the manner of LeRobot's eval_info."""
     out = {}
     for mode in dict.fromkeys(r["mode"] for r in records):
         rs = [r for r in records if r["mode"] == mode]
-        per = {}
-        for task in dict.fromkeys(r["task"] for r in rs):
-            s = [r["success"] for r in rs if r["task"] == task]
-            per[task] = {"pc_success": 100 * float(np.mean(s)), "n": len(s), "ci95": [100 * x for x in wilson_interval(sum(s), len(s))]}
-        s = [r["success"] for r in rs]
-        per["average"] = {"pc_success": 100 * float(np.mean(s)), "n": len(s), "ci95": [100 * x for x in wilson_interval(sum(s), len(s))]}
-        out[mode] = per
+        out[mode] = {t: rate([r["success"] for r in rs if r["task"] == t]) for t in dict.fromkeys(r["task"] for r in rs)}
+        out[mode]["average"] = rate([r["success"] for r in rs])
     return out
 
 
@@ -292,47 +293,55 @@ def chunk_flops(fn):
     return counter.get_total_flops()
 
 
-def latency(runs, n=30, batch=1, device="cpu", compiled=False):
-    """End to end (observation in, action chunk out) at the default config, for `batch`
-    environments at once; random weights where no checkpoint exists: latency does not
-    depend on the weights. compiled: torch.compile each model's denoising step (the
-    same computation, fused into fewer kernels; its compile time is not counted)."""
+def latency_models(runs, device="cpu"):
+    """Each mode's policy from <runs>/<mode>/ckpt.pt, or at random init where none exists
+    (latency does not depend on the weights); loaded once for every row of Table 6."""
+    vocab = train.instruction_vocabulary()
+    models, source = {}, {}
+    for mode in wam.MODES:
+        path = os.path.join(runs, mode, "ckpt.pt")
+        if os.path.exists(path):
+            models[mode], source[mode] = train.load_policy(path, device)[0], path
+        else:
+            torch.manual_seed(0)
+            wcfg = train.model_configs(train.TrainConfig(mode=mode), vocab)[1]
+            models[mode], source[mode] = wam.WorldActionModel(wcfg).to(device).eval(), "random init"
+    return models, source
+
+
+def latency(models, n=30, batch=1, compiled=False):
+    """End to end (observation in, action chunk out) for `batch` environments at once.
+    compiled: torch.compile each model's denoising step (the same computation, fused into
+    fewer kernels; its compile time is not counted), put back to eager afterwards."""
     env = xarm_env.make_env("pick_place")
     obs, _ = env.reset(seed=xarm_env.EVAL_SEED_OFFSET)
     env.close()
     instruction = obs["instruction"]
     obs = {k: np.stack([obs[k]] * batch) for k in ("base", "wrist", "state")}
-    vocab = train.instruction_vocabulary()
-    fns, source, models = {}, {}, {}
-    for mode in wam.MODES:
-        path = os.path.join(runs, mode, "ckpt.pt")
-        if os.path.exists(path):
-            model, _ = train.load_policy(path, device)
-            source[mode] = path
-        else:
-            _, wcfg = train.model_configs(train.TrainConfig(mode=mode), vocab)
-            torch.manual_seed(0)
-            model = wam.WorldActionModel(wcfg).to(device).eval()
-            source[mode] = "random init"
-        if compiled:
+    on_cuda = next(next(iter(models.values())).parameters()).is_cuda
+    sync = torch.cuda.synchronize if on_cuda else (lambda: None)
+    if compiled:
+        for model in models.values():
             model.denoise_step = torch.compile(model.denoise_step, dynamic=False)
-        models[mode] = model
-        fns[mode] = (lambda m: (lambda: m.predict_action_chunk(obs, instruction)))(model)
-    sync = torch.cuda.synchronize if str(device).startswith("cuda") else (lambda: None)
-    res = {f"{m}_ms": v for m, v in measure_latency(fns, n=n, sync=sync).items()}
-    # Where the time goes: o_t is encoded once per chunk (its K/V cached), then every
-    # denoising step runs the branches' tokens through the joint layers.
-    encode = {m: (lambda m, x: (lambda: m.encode_observation(*x)))(mdl, mdl.preprocess(obs, instruction))
-              for m, mdl in models.items()}
-    steps = {m: 1 if mdl.cfg.action_regression else mdl.cfg.denoise_steps for m, mdl in models.items()}
-    for m, v in measure_latency(encode, n=n, sync=sync).items():
-        res[f"{m}_obs_ms"] = v
-        res[f"{m}_step_ms"] = (res[f"{m}_ms"] - v) / steps[m]
-    if not compiled:  # FlopCounterMode does not see inside a compiled graph
-        res.update({f"{m}_gflop": chunk_flops(fn) / 1e9 for m, fn in fns.items()})
-        for m, fn in fns.items():  # torch operators launched from Python: each pays the per-call overhead
-            res[f"{m}_step_ops"] = (operator_calls(fn) - operator_calls(encode[m])) / steps[m]
-    return res, source
+    try:
+        fns = {m: (lambda mdl: (lambda: mdl.predict_action_chunk(obs, instruction)))(mdl) for m, mdl in models.items()}
+        res = {f"{m}_ms": v for m, v in measure_latency(fns, n=n, sync=sync).items()}
+        # Where the time goes: o_t is encoded once per chunk (its K/V cached), then every
+        # denoising step runs the branches' tokens through the joint layers.
+        encode = {m: (lambda mdl, x: (lambda: mdl.encode_observation(*x)))(mdl, mdl.preprocess(obs, instruction))
+                  for m, mdl in models.items()}
+        steps = {m: 1 if mdl.cfg.action_regression else mdl.cfg.denoise_steps for m, mdl in models.items()}
+        for m, v in measure_latency(encode, n=n, sync=sync).items():
+            res[f"{m}_obs_ms"] = v
+            res[f"{m}_step_ms"] = (res[f"{m}_ms"] - v) / steps[m]
+        if not compiled:  # FlopCounterMode does not see inside a compiled graph
+            res.update({f"{m}_gflop": chunk_flops(fn) / 1e9 for m, fn in fns.items()})
+            for m, fn in fns.items():  # torch operators launched from Python: each pays the per-call overhead
+                res[f"{m}_step_ops"] = (operator_calls(fn) - operator_calls(encode[m])) / steps[m]
+    finally:
+        for model in models.values():
+            model.__dict__.pop("denoise_step", None)  # the class's eager method again
+    return res
 
 
 def operator_calls(fn):
@@ -435,35 +444,31 @@ def tokenizer_table(a, out):
 
 def table6(a, out):
     """Per-chunk latency at batch 1 and at --latency-batch, eager (and compiled with --compile)."""
-    res, rows = {}, []
+    res = {}
+    models, source = latency_models(a.runs, a.device)
     for batch in sorted({1, a.latency_batch}):
         for compiled in ((False, True) if a.compile else (False,)):
             key = f"b{batch}" + ("_compiled" if compiled else "")
             try:
-                res[key], source = latency(a.runs, a.latency_chunks, batch, a.device, compiled)
+                res[key] = latency(models, a.latency_chunks, batch, compiled)
             except Exception as e:  # torch.compile needs a working C++ toolchain; the eager rows stand alone
                 if not compiled:
                     raise
                 print(f"warning: torch.compile failed ({type(e).__name__}: {str(e).splitlines()[0][:200]}); "
                       f"no compiled row", file=sys.stderr)
-                continue
-            rows.append(key)
     print(f"| setting ({a.device}) | fast ms | joint ms | lawa ms | LAWA/Joint (paper 0.571) | LAWA/Fast (paper 1.72) |"
           "\n|---|---|---|---|---|---|")
-    for key in rows:
-        r = res[key]
+    for key, r in res.items():
         r["lawa_joint"], r["lawa_fast"] = r["lawa_ms"] / r["joint_ms"], r["lawa_ms"] / r["fast_ms"]
         print(f"| {key} | {r['fast_ms']:.1f} | {r['joint_ms']:.1f} | {r['lawa_ms']:.1f} | {r['lawa_joint']:.3f} | "
               f"{r['lawa_fast']:.3f} |")
     print("| setting | mode | o_t encoding ms | ms per denoising step | operators per step |\n|---|---|---|---|---|")
-    for key in rows:
+    for key, r in res.items():
         for m in wam.MODES:
-            r = res[key]
             ops = f"{r[m + '_step_ops']:.0f}" if m + "_step_ops" in r else "(compiled)"
             print(f"| {key} | {m} | {r[m + '_obs_ms']:.1f} | {r[m + '_step_ms']:.2f} | {ops} |")
-    for key in rows:
-        if "fast_gflop" in res[key]:
-            r = res[key]
+    for key, r in res.items():
+        if "fast_gflop" in r:
             print(f"compute, {key}: GFLOP fast {r['fast_gflop']:.3f}, joint {r['joint_gflop']:.3f}, lawa {r['lawa_gflop']:.3f};"
                   f" LAWA/Joint {r['lawa_gflop'] / r['joint_gflop']:.3f}, LAWA/Fast {r['lawa_gflop'] / r['fast_gflop']:.3f}")
     print("weights: " + ", ".join(f"{m} {s}" for m, s in source.items()))
@@ -603,15 +608,11 @@ def main(argv=None):
     a.modes = [m for m in a.modes.split(",") if m]
     a.tasks = [t for t in a.tasks.split(",") if t]
     a.perturb = list(xarm_env.PERTURBATIONS) if a.perturb == "all" else [x for x in a.perturb.split(",") if x]
-    for m in a.modes:
-        if m not in wam.MODES:
-            p.error(f"unknown mode {m!r}; choose from {', '.join(wam.MODES)}")
-    for t in a.tasks:
-        if t not in xarm_env.TASKS:
-            p.error(f"unknown task {t!r}; choose from {', '.join(xarm_env.TASKS)}")
-    for x in a.perturb:
-        if x not in xarm_env.PERTURBATIONS:
-            p.error(f"unknown perturbation {x!r}; choose from {', '.join(xarm_env.PERTURBATIONS)} or all")
+    for kind, given, known in (("mode", a.modes, wam.MODES), ("task", a.tasks, xarm_env.TASKS),
+                               ("perturbation", a.perturb, xarm_env.PERTURBATIONS)):
+        for x in given:
+            if x not in known:
+                p.error(f"unknown {kind} {x!r}; choose from {', '.join(known)}" + (" or all" if kind == "perturbation" else ""))
     if a.episodes < 1:
         p.error("--episodes must be >= 1")
     if not 1 <= a.exec_steps <= wam.WAMConfig.horizon:

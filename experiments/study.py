@@ -115,7 +115,8 @@ def study(out, budget_name="default", data="data"):
         jobs.append((f"cell {name}", est, lambda name=name, c=c: _study_cell(name, c, b, common, cell_dir)))
     # Latency does not depend on the weights: random-init models at the default config
     # (no <runs>/<mode>/ckpt.pt exists under the study's runs, which are named by cell).
-    jobs.append(("latency", 20, lambda: _study_extra(out, "latency", lambda: evaluate.latency(runs, b["latency_chunks"])[0])))
+    jobs.append(("latency", 20, lambda: _study_extra(
+        out, "latency", lambda: evaluate.latency(evaluate.latency_models(runs)[0], b["latency_chunks"]))))
     full = {m: tables["table1"][(m, 1.0)][0] for m in wam.MODES}
     for kind in ("gaussian", "shuffle"):
         jobs.append((f"latent {kind}", 2.2 * len(b["tasks"]) * b["episodes"] * len(b["seeds"]),  # 2.2 s per episode (LAWA's unperturbed rate)

@@ -41,6 +41,18 @@ def test_latency_harness_measures_what_it_says(monkeypatch):
     assert calls == ["a", "b"] * 12  # round-robin: a drifting machine affects both alike
 
 
+def test_latency_compiled_row_leaves_the_models_eager(monkeypatch):
+    """Table 6 loads each policy once for all its rows; a compiled row must not leak its
+    compiled denoising step into the rows timed after it."""
+    models, source = evaluate.latency_models("/nonexistent")
+    assert set(source) == set(wam.MODES) and set(source.values()) == {"random init"}
+    compiled = []
+    monkeypatch.setattr(evaluate.torch, "compile", lambda fn, **kw: compiled.append(fn) or fn)
+    res = evaluate.latency(models, n=1, batch=1, compiled=True)
+    assert len(compiled) == 3 and "fast_gflop" not in res and res["lawa_ms"] > 0
+    assert all("denoise_step" not in m.__dict__ for m in models.values())
+
+
 def _last_json(p):
     return json.loads(p.stdout.strip().splitlines()[-1])
 

@@ -608,11 +608,11 @@ def main(argv=None):
     a.modes = [m for m in a.modes.split(",") if m]
     a.tasks = [t for t in a.tasks.split(",") if t]
     a.perturb = list(xarm_env.PERTURBATIONS) if a.perturb == "all" else [x for x in a.perturb.split(",") if x]
-    for kind, given, known in (("mode", a.modes, wam.MODES), ("task", a.tasks, xarm_env.TASKS),
-                               ("perturbation", a.perturb, xarm_env.PERTURBATIONS)):
+    for kind, given, known, also in (("mode", a.modes, wam.MODES, ""), ("task", a.tasks, xarm_env.TASKS, ""),
+                                     ("perturbation", a.perturb, xarm_env.PERTURBATIONS, " or all")):
         for x in given:
             if x not in known:
-                p.error(f"unknown {kind} {x!r}; choose from {', '.join(known)}" + (" or all" if kind == "perturbation" else ""))
+                p.error(f"unknown {kind} {x!r}; choose from {', '.join(known)}{also}")
     if a.episodes < 1:
         p.error("--episodes must be >= 1")
     if not 1 <= a.exec_steps <= wam.WAMConfig.horizon:

@@ -215,36 +215,27 @@ def aggregate(records):
     return out
 
 
-def table(agg, title):
-    tasks = [t for t in next(iter(agg.values())) if t != "average"]
-    lines = [f"### {title}", "", "| mode | " + " | ".join(tasks) + " | average (95% CI) |",
-             "|---|" + "---|" * (len(tasks) + 1)]
+def table(records, title, carried_mm=20.0):
+    """Success per mode and task with the 95% interval of the average, and where each
+    first grasp went: the median horizontal miss (mm) when the gripper first closed and
+    the share of episodes whose target was carried at least `carried_mm` (lifted; the
+    handle pulled)."""
+    agg, tasks = aggregate(records), list(dict.fromkeys(r["task"] for r in records))
+    lines = [f"### {title}", "", "| mode | " + " | ".join(tasks) + " | average [95% CI] | first grasp: "
+             + " / ".join(tasks) + " |", "|---|" + "---|" * (len(tasks) + 2)]
     for mode, per in agg.items():
-        a = per["average"]
-        lines.append(f"| {mode} | " + " | ".join(f"{per[t]['pc_success']:.1f}" for t in tasks)
-                     + f" | {a['pc_success']:.1f} [{a['ci95'][0]:.1f}, {a['ci95'][1]:.1f}] |")
-    n = next(iter(agg.values()))[tasks[0]]["n"]
-    lines.append(f"\nSuccess rate (%), {n} episodes per task and mode on held-out seeds.\n")
-    return "\n".join(lines)
-
-
-def grasp_table(records, carried_mm=20.0):
-    """Where the first grasp went, per mode and task: the median horizontal miss (mm)
-    when the gripper first closed, and the share of episodes whose target was carried
-    at least `carried_mm` (lifted; the handle pulled)."""
-    tasks = list(dict.fromkeys(r["task"] for r in records))
-    lines = ["### Where the first grasp went", "", "| mode | " + " | ".join(tasks) + " |",
-             "|---|" + "---|" * len(tasks)]
-    for mode in dict.fromkeys(r["mode"] for r in records):
-        cells = []
+        grasp = []
         for task in tasks:
             rs = [r for r in records if r["mode"] == mode and r["task"] == task]
             miss = [r["close_xy_mm"] for r in rs if r["close_xy_mm"] is not None]
-            carried = np.mean([r["moved_mm"] >= carried_mm for r in rs])
-            cells.append(f"{np.median(miss):.0f} mm, {100 * carried:.0f}%" if miss else f"never closed, {100 * carried:.0f}%")
-        lines.append(f"| {mode} | " + " | ".join(cells) + " |")
-    lines.append(f"\nMedian distance (tool centre to target, horizontal) when the gripper first closed; share of "
-                 f"episodes whose target rose (the drawer handle: was pulled) at least {carried_mm:.0f} mm.\n")
+            carried = 100 * np.mean([r["moved_mm"] >= carried_mm for r in rs])
+            grasp.append((f"{np.median(miss):.0f} mm" if miss else "never closed") + f", {carried:.0f}%")
+        a = per["average"]
+        lines.append(f"| {mode} | " + " | ".join(f"{per[t]['pc_success']:.1f}" for t in tasks)
+                     + f" | {a['pc_success']:.1f} [{a['ci95'][0]:.1f}, {a['ci95'][1]:.1f}] | " + "; ".join(grasp) + " |")
+    lines.append(f"\nSuccess (%), {per[tasks[0]]['n']} held-out episodes per task and mode. First grasp: the median "
+                 f"distance (tool centre to target, horizontal) when the gripper first closed; the share of episodes "
+                 f"whose target rose (the drawer handle: was pulled) at least {carried_mm:.0f} mm.\n")
     return "\n".join(lines)
 
 
@@ -337,7 +328,7 @@ def latency(models, n=30, batch=1, compiled=False):
         if not compiled:  # FlopCounterMode does not see inside a compiled graph
             res.update({f"{m}_gflop": chunk_flops(fn) / 1e9 for m, fn in fns.items()})
             for m, fn in fns.items():  # torch operators launched from Python: each pays the per-call overhead
-                res[f"{m}_step_ops"] = (operator_calls(fn) - operator_calls(encode[m])) / steps[m]
+                res[f"{m}_step_ops"] = round((operator_calls(fn) - operator_calls(encode[m])) / steps[m], 1)
     finally:
         for model in models.values():
             model.__dict__.pop("denoise_step", None)  # the class's eager method again
@@ -456,21 +447,17 @@ def table6(a, out):
                     raise
                 print(f"warning: torch.compile failed ({type(e).__name__}: {str(e).splitlines()[0][:200]}); "
                       f"no compiled row", file=sys.stderr)
-    print(f"| setting ({a.device}) | fast ms | joint ms | lawa ms | LAWA/Joint (paper 0.571) | LAWA/Fast (paper 1.72) |"
-          "\n|---|---|---|---|---|---|")
+    print(f"| setting ({a.device}) | fast ms | joint ms | lawa ms | LAWA/Joint (paper 0.571) | LAWA/Fast (paper 1.72) | "
+          "per mode: o_t ms, ms and torch operators per denoising step |\n|---|---|---|---|---|---|---|")
     for key, r in res.items():
         r["lawa_joint"], r["lawa_fast"] = r["lawa_ms"] / r["joint_ms"], r["lawa_ms"] / r["fast_ms"]
+        parts = "; ".join(f"{m} {r[m + '_obs_ms']:.1f}, {r[m + '_step_ms']:.2f}, {r.get(m + '_step_ops', 'compiled')}"
+                          for m in wam.MODES)
         print(f"| {key} | {r['fast_ms']:.1f} | {r['joint_ms']:.1f} | {r['lawa_ms']:.1f} | {r['lawa_joint']:.3f} | "
-              f"{r['lawa_fast']:.3f} |")
-    print("| setting | mode | o_t encoding ms | ms per denoising step | operators per step |\n|---|---|---|---|---|")
-    for key, r in res.items():
-        for m in wam.MODES:
-            ops = f"{r[m + '_step_ops']:.0f}" if m + "_step_ops" in r else "(compiled)"
-            print(f"| {key} | {m} | {r[m + '_obs_ms']:.1f} | {r[m + '_step_ms']:.2f} | {ops} |")
-    for key, r in res.items():
-        if "fast_gflop" in r:
-            print(f"compute, {key}: GFLOP fast {r['fast_gflop']:.3f}, joint {r['joint_gflop']:.3f}, lawa {r['lawa_gflop']:.3f};"
-                  f" LAWA/Joint {r['lawa_gflop'] / r['joint_gflop']:.3f}, LAWA/Fast {r['lawa_gflop'] / r['fast_gflop']:.3f}")
+              f"{r['lawa_fast']:.3f} | {parts} |")
+        if "fast_gflop" in r:  # compute: hardware-independent, unlike the milliseconds
+            print(f"|   GFLOP per chunk | {r['fast_gflop']:.3f} | {r['joint_gflop']:.3f} | {r['lawa_gflop']:.3f} | "
+                  f"{r['lawa_gflop'] / r['joint_gflop']:.3f} | {r['lawa_gflop'] / r['fast_gflop']:.3f} | |")
     print("weights: " + ", ".join(f"{m} {s}" for m, s in source.items()))
     train.write_json(os.path.join(out, "latency.json"), res)
     return res
@@ -549,7 +536,7 @@ def table1(a, out):
     records = evaluate_success(models, a.tasks, a.episodes, a.seed, videos_dir=os.path.join(out, "videos"),
                                videos_per=a.videos, exec_steps=a.exec_steps)
     agg = aggregate(records)
-    md = table(agg, "Success (Table 1)") + "\n" + grasp_table(records)
+    md = table(records, "Success (Table 1)")
     bar_chart(agg, os.path.join(out, "success.png"))
     summary = {m: {"average": per["average"]["pc_success"] / 100,
                    **{t: per[t]["pc_success"] / 100 for t in a.tasks}} for m, per in agg.items()}

@@ -50,7 +50,9 @@ class TrainConfig:
     ego_episodes: int = 80          # egocentric clips generated when data/ego is missing
     no_ego: bool = False            # robot video only (egocentric-pre-training ablation, Table 3)
     ego_fraction: float = 1.0       # fraction of the ego clips used (Figure 6)
-    robot_share: float = 0.2        # share of robot clips among video samples (rebalancing)
+    robot_share: float = 0.7        # share of robot clips among the tokenizer's samples (rebalancing; the
+                                    # paper ~0.2: at 0.2 our synthetic ego clips crowd the arm's motion out of the codes)
+    video_robot_share: float = 0.2  # the same among the video expert's pre-training samples
     codebook_size: int = tok.TokenizerConfig.codebook_size  # K, the tokenizer's codebook entries
     aux: str = "mask"               # tokenizer auxiliary head: mask | flow | none (Table 7)
     aux_grad: float = 0.0           # share of the aux loss's gradient reaching the latent (paper: 1)
@@ -112,14 +114,20 @@ def _ego_suffix(cfg):
     return "_noego" if cfg.no_ego else (f"_ego{cfg.ego_fraction:g}" if cfg.ego_fraction < 1 else "")
 
 
+def _share_suffix(share, default):
+    return "" if share == default else f"_rs{share:g}"
+
+
 def tokenizer_name(cfg):
     K = "" if cfg.codebook_size == tok.TokenizerConfig.codebook_size else f"_k{cfg.codebook_size}"
-    return ("tokenizer" + _ego_suffix(cfg) + K + ("" if cfg.aux == "mask" else f"_{cfg.aux}")
+    rs = "" if cfg.no_ego else _share_suffix(cfg.robot_share, TrainConfig.robot_share)  # robot only: no share
+    return ("tokenizer" + _ego_suffix(cfg) + rs + K + ("" if cfg.aux == "mask" else f"_{cfg.aux}")
             + (f"_grad{cfg.aux_grad:g}" if cfg.aux_grad and cfg.aux != "none" else ""))
 
 
 def video_name(cfg):
-    return "video" + _ego_suffix(cfg)
+    rs = "" if cfg.no_ego else _share_suffix(cfg.video_robot_share, TrainConfig.video_robot_share)
+    return "video" + _ego_suffix(cfg) + rs
 
 
 def run_dir(cfg):
@@ -396,11 +404,17 @@ def load_sources(robot_dir="data/robot", ego_dir="data/ego", video_dirs=(), spli
     return [s for s in sources if s.episodes]
 
 
-def video_sources(cfg, clip_frames, robot_stride, split="train"):
+def video_sources(cfg, clip_frames, robot_stride, robot_share, split="train"):
     robot, ego = ensure_data(cfg)
     dirs = [d for d in cfg.video_dirs.split(",") if d]
     sources = load_sources(robot, ego, dirs, split=split, ego_fraction=cfg.ego_fraction, use_ego=not cfg.no_ego)
-    return tok.align_and_weight(sources, robot_stride, cfg.robot_share)
+    return tok.align_and_weight(sources, robot_stride, robot_share)
+
+
+def alignment(sources):
+    """What speed alignment and rebalancing chose per source, for config.json."""
+    return {s.name: {"stride": s.stride, "motion_px_per_frame": s.motion, "weight": s.weight,
+                     "episodes": len(s.episodes)} for s in sources}
 
 
 # ----------------------------------------------------------------------------
@@ -416,17 +430,16 @@ def train_tokenizer(cfg):
     tcfg, _ = model_configs(cfg, [])
     out = run_dir(cfg)
     steps = cfg.steps or DEFAULT_STEPS[cfg.preset]["tokenizer"]
-    sources = video_sources(cfg, tcfg.clip_frames, tcfg.robot_stride)
-    alignment = {s.name: {"stride": s.stride, "motion_px_per_frame": s.motion, "weight": s.weight,
-                          "episodes": len(s.episodes)} for s in sources}
-    print("speed alignment / rebalancing:", json.dumps(alignment), file=sys.stderr)
+    sources = video_sources(cfg, tcfg.clip_frames, tcfg.robot_stride, cfg.robot_share)
+    aligned = alignment(sources)
+    print("speed alignment / rebalancing:", json.dumps(aligned), file=sys.stderr)
     torch.manual_seed(cfg.seed)
     model = tok.LatentActionTokenizer(tcfg).to(cfg.device)
     os.makedirs(out, exist_ok=True)
     write_json(os.path.join(out, "config.json"), {"train": resolved(cfg, steps), "tokenizer": asdict(tcfg),
-                                                  "sources": alignment})
-    sampler = tok.ClipSampler(sources, tcfg.clip_frames, flip=True)  # half mirrored: the mask head overfits less (README)
-    trainer = Trainer(cfg, model, out, extra_state={"config": asdict(tcfg), "sources": json.dumps(alignment)})
+                                                  "sources": aligned})
+    sampler = tok.ClipSampler(sources, tcfg.clip_frames, flip=True)  # half mirrored: the mask head overfits 72 ego clips less
+    trainer = Trainer(cfg, model, out, extra_state={"config": asdict(tcfg), "sources": json.dumps(aligned)})
     bs = min(cfg.batch_size, 16) if cfg.preset == "default" else 4
 
     def batch_fn(step, rng):
@@ -513,11 +526,12 @@ def train_video(cfg):
     wcfg = dataclasses.replace(wcfg, mode="fast")  # only the video expert is trained here
     out = run_dir(cfg)
     steps = cfg.steps or DEFAULT_STEPS[cfg.preset]["video"]
-    sources = video_sources(cfg, wcfg.video_frames + 1, wcfg.video_stride)
+    sources = video_sources(cfg, wcfg.video_frames + 1, wcfg.video_stride, cfg.video_robot_share)
     torch.manual_seed(cfg.seed)
     model = wam.WorldActionModel(wcfg).to(cfg.device)
     os.makedirs(out, exist_ok=True)
-    write_json(os.path.join(out, "config.json"), {"train": resolved(cfg, steps), "wam": asdict(wcfg)})
+    write_json(os.path.join(out, "config.json"), {"train": resolved(cfg, steps), "wam": asdict(wcfg),
+                                                  "sources": alignment(sources)})
     sampler = tok.ClipSampler(sources, wcfg.video_frames + 1)
     trainer = Trainer(cfg, model, out, extra_state={"config": asdict(wcfg)})
     bs = cfg.batch_size if cfg.preset == "default" else 4

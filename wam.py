@@ -79,7 +79,8 @@ class WAMConfig:
                                     # off by default: with it, policies continued the motion read from it and memorised layouts
     action_dim: int = 5             # dx, dy, dz, dyaw, gripper
     tau_shift_video: float = 5.0    # flow-time shift s for the video branch (Fast-WAM uses 5)
-    tau_shift_latent: float = 10.0  # ... latent branch: mostly near noise, where o_t must be read (README)
+    tau_shift_latent: float = 10.0  # ... latent branch: near noise, where o_t must be read
+                                    # (at s = 1 the policies never learned to read their images)
     tau_shift_action: float = 10.0  # ... action branch: likewise
     lambda_video: float = 1.0       # Eq. (4) weights
     lambda_latent: float = 1.0

@@ -103,7 +103,7 @@ def training_instructions():
 
 
 # ----------------------------------------------------------------------------
-# Kinematics of the real xArm7 (NOTES.md: MuJoCo Menagerie's chain)
+# Kinematics of the real xArm7 (the chain of MuJoCo Menagerie's xarm7 model)
 # ----------------------------------------------------------------------------
 def _rx(a):
     c, s = math.cos(a), math.sin(a)

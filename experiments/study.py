@@ -181,7 +181,7 @@ def _study_cell(name, c, b, common, cell_dir):
     model, _ = train.load_policy(os.path.join(run, "ckpt.pt"))
     recs = evaluate.evaluate_success({c["mode"]: model}, b["tasks"], b["episodes"], xarm_env.EVAL_SEED_OFFSET, desc=name)
     # The held-out heading: a continuous measure of whether the policy finds its first
-    # target, informative where success is 0 (README, "Do the policies find their target").
+    # target, informative where success is 0.
     heading, blind = {}, {}
     seeds = range(xarm_env.EVAL_SEED_OFFSET, xarm_env.EVAL_SEED_OFFSET + b["heading_episodes"])
     for task in b["tasks"]:

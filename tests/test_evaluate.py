@@ -335,5 +335,6 @@ def test_grasp_diagnostics_measure_the_first_closing(monkeypatch):
     for task in ("pick_place", "drawer"):
         r = evaluate.rollout(_ScriptedPolicy(envs), task, seed, exec_steps=1)
         assert r["success"] and r["close_xy_mm"] < 6 and r["moved_mm"] >= 20, (task, r)
-    table = evaluate.grasp_table([{"mode": "fast", "task": "drawer", **{k: r[k] for k in ("close_xy_mm", "moved_mm")}}])
-    assert "| fast |" in table and "100%" in table
+    rec = {"mode": "fast", "task": "drawer", "success": True, **{k: r[k] for k in ("close_xy_mm", "moved_mm")}}
+    table = evaluate.table([rec], "Success")
+    assert "| fast | 100.0 | 100.0 [" in table and f"| {r['close_xy_mm']:.0f} mm, 100% |" in table

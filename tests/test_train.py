@@ -41,7 +41,10 @@ def test_tiny_end_to_end_per_mode(tiny_runs):
     tok_rows = [json.loads(l) for l in open(tiny_runs / "tokenizer" / "metrics.jsonl")]
     steps = train.DEFAULT_STEPS["tiny"]["tokenizer"]
     assert tok_rows[-1]["lr"] == pytest.approx(train.lr_at(steps - 1, steps, train.DEFAULT_LR["tokenizer"]))
-    assert "stride" in json.load(open(tiny_runs / "tokenizer" / "config.json"))["sources"]["ego"]
+    # Rebalancing: each pre-training stage gives the robot clips its own share of the samples.
+    for stage, share in (("tokenizer", train.TrainConfig.robot_share), ("video", train.TrainConfig.video_robot_share)):
+        sources = json.load(open(tiny_runs / stage / "config.json"))["sources"]
+        assert "stride" in sources["ego"] and sources["robot"]["weight"] == pytest.approx(share), stage
 
 
 def _weights(path, key="model"):
@@ -160,6 +163,10 @@ def test_codebook_size_reaches_the_tokenizer_and_names_its_run():
     tcfg, _ = train.model_configs(cfg, [])
     assert tcfg.codebook_size == 32 and train.tokenizer_name(cfg) == "tokenizer_k32"
     assert train.tokenizer_name(train.parse_config([])) == "tokenizer"
+    # A robot share other than the default names its run too (the video expert's its own).
+    assert train.tokenizer_name(train.parse_config(["--robot-share", "0.2"])) == "tokenizer_rs0.2"
+    assert train.video_name(train.parse_config(["--robot-share", "0.2"])) == "video"
+    assert train.video_name(train.parse_config(["--video-robot-share", "0.5"])) == "video_rs0.5"
 
 
 def test_policy_samples_line_up_in_time():

@@ -456,7 +456,7 @@ def table6(a, out):
         print(f"| {key} | {r['fast_ms']:.1f} | {r['joint_ms']:.1f} | {r['lawa_ms']:.1f} | {r['lawa_joint']:.3f} | "
               f"{r['lawa_fast']:.3f} | {parts} |")
         if "fast_gflop" in r:  # compute: hardware-independent, unlike the milliseconds
-            print(f"|   GFLOP per chunk | {r['fast_gflop']:.3f} | {r['joint_gflop']:.3f} | {r['lawa_gflop']:.3f} | "
+            print(f"| {key}: GFLOP per chunk | {r['fast_gflop']:.3f} | {r['joint_gflop']:.3f} | {r['lawa_gflop']:.3f} | "
                   f"{r['lawa_gflop'] / r['joint_gflop']:.3f} | {r['lawa_gflop'] / r['fast_gflop']:.3f} | |")
     print("weights: " + ", ".join(f"{m} {s}" for m, s in source.items()))
     train.write_json(os.path.join(out, "latency.json"), res)

@@ -11,7 +11,8 @@ Pre-training", and the tokenizer loss of "Training Objective", Eq. (1)-(2)).
 
 The data half of this file turns robot demos, egocentric clips and folders of
 real video into clips of H+1 frames with a per-source frame stride (motion-speed
-alignment) and weighted source sampling (robot ~20% of samples).
+alignment) and weighted source sampling (robot clips a set share of the samples; the
+paper ~20%).
 """
 import math
 import os

@@ -36,9 +36,9 @@ class TokenizerConfig:
     decoder_layers: int = 2         # forward-decoder blocks
     latent_tokens: int = 4          # L: compressed tokens per transition
     code_dim: int = 32              # d_q: codebook entry width
-    codebook_size: int = 64         # K: codebook entries (the paper gives none; 8 codes kept 0.32 of the
-                                    # robot's motion in the action probe, 64 kept 0.46, and only with 64
-                                    # did corrupting LAWA's latents cost it success, Table 5)
+    codebook_size: int = 64         # K: codebook entries (the paper gives none; at a 20% robot share 8 codes
+                                    # kept 0.32 of the robot's motion in the action probe, 64 kept 0.46, and
+                                    # only with 64 did corrupting LAWA's latents cost it success, Table 5)
     clip_frames: int = 5            # H+1 frames per clip (H transitions)
     robot_stride: int = 2           # frame stride of robot clips (10 Hz -> 5 Hz transitions)
     encoder: str = "vit"            # vit (trained with the tokenizer) | dinov2 (frozen, local torch.hub)

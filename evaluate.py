@@ -8,11 +8,12 @@ and Figure 7), side by side for fast / joint / lawa.
   python evaluate.py --latent-intervention gaussian   # Table 5 (or: shuffle)
   python evaluate.py --imagine                     # imagined intentions + Figure 7 attention
   python evaluate.py --tokenizer                   # tokenizer metrics, action probe (experiments/tokenizer_probe.py)
-  python evaluate.py --heading                     # does the first chunk head where the expert does?
+  python evaluate.py --heading                     # first-chunk heading (experiments/heading.py)
 
 Outputs go to runs/eval/ (eval_info.json, results.md, success.png, videos/).
 experiments/study.py trains and runs all of the above (`python evaluate.py --study`
-is an alias of it); `--tokenizer` runs experiments/tokenizer_probe.py.
+is an alias of it); `--tokenizer` and `--heading` run experiments/tokenizer_probe.py and
+experiments/heading.py, diagnostics beside the paper's tables.
 """
 import argparse
 import json
@@ -97,35 +98,6 @@ def latent_hooks(cfg, sigma=1.0):
     """Table 5's inputs: {name: (generator -> hook on the model-visible latent) or None}."""
     return {"unperturbed": None, "gaussian": lambda g: wam.gaussian_latent_hook(sigma, g),
             "shuffle": lambda g: wam.shuffle_latent_hook(cfg, g)}
-
-
-def heading_agreement(models, task, seeds):
-    """Where does the first chunk go? From the same reset: the cosine between the
-    horizontal (xy) end-effector displacement of a policy's first chunk (the sum of
-    its H actions) and that of the expert's first H actions. The vertical part is left
-    out: it is the same in every episode. Returns ({mode: cosine}, blind). `blind`
-    scores the expert's mean displacement over these seeds: one heading for every
-    scene, about the best a policy that ignores its images can do. No rollouts, so it
-    is a cheap test of whether a policy localises its first target from pixels."""
-    env = xarm_env.make_env(task)
-    H = next(iter(models.values())).cfg.horizon
-    cos = lambda u, v: float(u @ v / (np.linalg.norm(u) * np.linalg.norm(v) + 1e-9))
-    d_expert, scores = [], {m: [] for m in models}
-    for s in seeds:
-        env.reset(seed=s)
-        expert, d = xarm_env.Expert(env), np.zeros(2)
-        for _ in range(H):
-            a = expert.act()
-            d += a[:2]
-            env.step(a)
-        d_expert.append(d)
-        obs, _ = env.reset(seed=s)
-        for m, model in models.items():
-            chunk = model.predict_action_chunk(obs, obs["instruction"], generator=torch.Generator().manual_seed(s))[0]
-            scores[m].append(cos(chunk[:, :2].sum(0), d))
-    env.close()
-    mean = np.mean(d_expert, 0)
-    return {m: float(np.mean(v)) for m, v in scores.items()}, float(np.mean([cos(mean, e) for e in d_expert]))
 
 
 def write_video(path, frames, fps=10, scale=4):
@@ -463,22 +435,9 @@ def table6(a, out):
     return res
 
 
-def heading_table(a, out):
-    models, tasks = find_policies(a.runs, a.modes), a.tasks
-    res = {m: {} for m in list(models) + ["blind"]}
-    for split, s0 in (("held_out", a.seed), ("training", 0)):
-        for m in res:
-            res[m][split] = {}
-        for t in tasks:
-            pol, blind = heading_agreement(models, t, range(s0, s0 + a.episodes))
-            for m, v in {**pol, "blind": blind}.items():
-                res[m][split][t] = v
-    print("| policy | seeds | " + " | ".join(tasks) + " |\n|---|---|" + "---|" * len(tasks))
-    for m, r in res.items():
-        for split, per in r.items():
-            print(f"| {m} | {split} | " + " | ".join(f"{per[t]:.2f}" for t in tasks) + " |")
-    train.write_json(os.path.join(out, "heading.json"), res)
-    return res
+def heading(a, out):
+    from experiments import heading
+    return heading.heading_table(find_policies(a.runs, a.modes), a.tasks, a.episodes, a.seed, out)
 
 
 def figure7(a, out):
@@ -554,7 +513,7 @@ def write_rollouts(a, out, name, records, summary, md):
 
 
 # The flag that selects each table (checked in this order); none of them: Table 1.
-COMMANDS = (("tokenizer", tokenizer_table), ("latency", table6), ("heading", heading_table), ("imagine", figure7),
+COMMANDS = (("tokenizer", tokenizer_table), ("latency", table6), ("heading", heading), ("imagine", figure7),
             ("latent_intervention", table5), ("perturb", table2))
 
 

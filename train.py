@@ -12,6 +12,7 @@ SIGINT/SIGTERM. torchrun works too (DDP; gloo on CPU, nccl on GPU).
 """
 import argparse
 import dataclasses
+import inspect
 import json
 import math
 import os
@@ -724,20 +725,36 @@ def load_policy(path, device="cpu"):
 STAGES = {"tokenizer": train_tokenizer, "video": train_video, "policy": train_policy}
 
 
+def field_comments(cls):
+    """{field: its comment in the class's source}, continuation lines joined: the
+    dataclass's comments are the command line's --help, written once."""
+    out, last = {}, None
+    for line in inspect.getsource(cls).splitlines():
+        code, _, comment = line.partition("#")
+        name = code.split(":")[0].strip()
+        if name:  # a field's line (a continuation line has no code)
+            last = name if name.isidentifier() else None
+        if last and comment:
+            out[last] = (out.get(last, "") + " " + comment.strip()).strip()
+    return out
+
+
 def parse_config(argv=None):
     """Every TrainConfig field as a flag (--data-fraction 0.1 or --data-fraction=0.1)."""
     p = argparse.ArgumentParser(description="Train the LAWA tokenizer, video expert or policy.")
+    comments = field_comments(TrainConfig)
     for f in dataclasses.fields(TrainConfig):
         flag = "--" + f.name.replace("_", "-")
+        help = comments.get(f.name, "").replace("%", "%%")
         if f.type in (bool, "bool"):
             # Not BooleanOptionalAction: it reads any flag spelt --no-... as False,
             # which would turn --no-ego into "use ego".
-            p.add_argument(flag, dest=f.name, action="store_true", default=f.default)
+            p.add_argument(flag, dest=f.name, action="store_true", default=f.default, help=help)
             if f.default:
-                p.add_argument("--no-" + flag[2:], dest=f.name, action="store_false")
+                p.add_argument("--no-" + flag[2:], dest=f.name, action="store_false", help="the opposite of " + flag)
         else:
             typ = {"int": int, "float": float, "str": str}.get(f.type, f.type) if isinstance(f.type, str) else f.type
-            p.add_argument(flag, type=typ, default=f.default)
+            p.add_argument(flag, type=typ, default=f.default, help=help + f" (default: {f.default!r})")
     a = p.parse_args(argv)
     cfg = TrainConfig(**vars(a))
     checks = [(cfg.stage in ("tokenizer", "video", "policy"), f"unknown --stage {cfg.stage!r}; choose tokenizer, video or policy"),

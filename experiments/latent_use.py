@@ -25,7 +25,6 @@ nearest code is the true future's, beside `code_majority` (each token position's
 common code, which needs no o_t) and `code_shuffled` (another sample's codes: chance).
 """
 import argparse
-import json
 import os
 import sys
 

@@ -25,6 +25,7 @@ import torch
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # the repository root
 import evaluate  # noqa: E402  (after the path: run as python experiments/study.py)
+from experiments.heading import heading_agreement  # noqa: E402
 import train  # noqa: E402
 import wam  # noqa: E402
 import xarm_env  # noqa: E402
@@ -185,7 +186,7 @@ def _study_cell(name, c, b, common, cell_dir):
     heading, blind = {}, {}
     seeds = range(xarm_env.EVAL_SEED_OFFSET, xarm_env.EVAL_SEED_OFFSET + b["heading_episodes"])
     for task in b["tasks"]:
-        pol, blind[task] = evaluate.heading_agreement({c["mode"]: model}, task, seeds)
+        pol, blind[task] = heading_agreement({c["mode"]: model}, task, seeds)
         heading[task] = pol[c["mode"]]
     train.write_json(path, {"cell": c, "records": recs, "success": evaluate.aggregate(recs)[c["mode"]],
                             "heading": heading, "heading_blind": blind})

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 import evaluate
-from experiments import study, tokenizer_probe
+from experiments import heading, study, tokenizer_probe
 import tokenizer
 import wam
 import xarm_env
@@ -239,7 +239,7 @@ def test_heading_agreement_measures_what_it_says(tiny_runs, tmp_path):
     for sign in (1, -1):
         pol = Replay(sign)
         pol.task, pol.seed = "pick_place", 1000000
-        policy, blind = evaluate.heading_agreement({"replay": pol}, "pick_place", [1000000])
+        policy, blind = heading.heading_agreement({"replay": pol}, "pick_place", [1000000])
         assert policy["replay"] == pytest.approx(sign, abs=1e-6)
         assert blind == pytest.approx(1, abs=1e-6)  # one seed: the mean heading is the expert's own
     p = run_script("evaluate.py", "--runs", str(tiny_runs), "--heading", "--episodes", "1", "--tasks", "drawer",
@@ -247,7 +247,7 @@ def test_heading_agreement_measures_what_it_says(tiny_runs, tmp_path):
     res = _last_json(p)
     assert set(res) == {"fast", "joint", "lawa", "blind"} and set(res["lawa"]) == {"held_out", "training"}
     # The CLI reports what the function computes on the same seeds.
-    policy, blind = evaluate.heading_agreement(evaluate.find_policies(str(tiny_runs), ["lawa"]), "drawer", [1000000])
+    policy, blind = heading.heading_agreement(evaluate.find_policies(str(tiny_runs), ["lawa"]), "drawer", [1000000])
     assert res["lawa"]["held_out"]["drawer"] == pytest.approx(policy["lawa"], abs=1e-6)
     assert res["blind"]["held_out"]["drawer"] == pytest.approx(blind, abs=1e-6) == pytest.approx(1, abs=1e-6)
 

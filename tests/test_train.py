@@ -1,5 +1,6 @@
 """train.py: end-to-end runs per mode, resume equivalence, signals, NaN guard,
 DDP with two CPU processes, bad options."""
+import dataclasses
 import json
 import signal
 import subprocess
@@ -146,6 +147,15 @@ def test_boolean_flags_mean_what_they_say():
     assert cfg.no_ego and cfg.no_video_pretrain and not cfg.resume
     cfg = train.parse_config([])
     assert not cfg.no_ego and not cfg.no_video_pretrain and cfg.resume
+
+
+def test_help_is_the_dataclass_comments():
+    """--help gives every field its comment, continuation lines included."""
+    help = {f.name: train.field_comments(train.TrainConfig).get(f.name) for f in dataclasses.fields(train.TrainConfig)}
+    assert all(help.values()), [k for k, v in help.items() if not v]
+    assert help["robot_share"].startswith("share of robot clips") and help["robot_share"].endswith("out of the codes)")
+    p = run_script("train.py", "--help")
+    assert "fraction of demos per task for the policy (few-shot: 0.1)" in " ".join(p.stdout.split())
 
 
 def test_equals_syntax_and_data_fraction():

@@ -46,9 +46,10 @@ class TokenizerConfig:
     aux: str = "mask"               # auxiliary head: mask | flow | none (Table 7)
     perceptual: str = "ssim"        # perceptual term: ssim (no weights needed) | lpips (needs `lpips`)
     lambda_perc: float = 0.5        # Eq. (2) weight of L_perc
-    lambda_mse: float = 10.0        # weight of an added squared error (L1 alone never beats copying; README)
+    lambda_mse: float = 10.0        # weight of an added squared error (under L1 alone "no change" wins)
     lambda_mask: float = 1.0        # Eq. (2) weight of L_mask (or of the flow loss)
-    aux_grad: float = 0.0           # share of the aux loss's gradient reaching the latent (paper: 1; README)
+    aux_grad: float = 0.0           # share of the aux loss's gradient reaching the latent (paper: 1;
+                                    # at 1 the robot transitions' codes collapse at CPU scale)
     refresh_every: int = 100        # steps between dead-code refreshes (runs through training)
     refresh_threshold: float = 0.015  # a code whose usage share falls below this is refreshed
     l2_codes: bool = True           # quantise on the unit sphere (cosine distance); see NSVQ

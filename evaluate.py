@@ -435,7 +435,7 @@ def table6(a, out):
     return res
 
 
-def heading(a, out):
+def heading_table(a, out):
     from experiments import heading
     return heading.heading_table(find_policies(a.runs, a.modes), a.tasks, a.episodes, a.seed, out)
 
@@ -513,7 +513,7 @@ def write_rollouts(a, out, name, records, summary, md):
 
 
 # The flag that selects each table (checked in this order); none of them: Table 1.
-COMMANDS = (("tokenizer", tokenizer_table), ("latency", table6), ("heading", heading), ("imagine", figure7),
+COMMANDS = (("tokenizer", tokenizer_table), ("latency", table6), ("heading", heading_table), ("imagine", figure7),
             ("latent_intervention", table5), ("perturb", table2))
 
 

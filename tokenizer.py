@@ -49,7 +49,7 @@ class TokenizerConfig:
     lambda_mse: float = 10.0        # weight of an added squared error (under L1 alone "no change" wins)
     lambda_mask: float = 1.0        # Eq. (2) weight of L_mask (or of the flow loss)
     aux_grad: float = 0.0           # share of the aux loss's gradient reaching the latent (paper: 1;
-                                    # at 1 the robot transitions' codes collapse at CPU scale)
+                                    # at a 20% robot share, 1 collapsed the robot transitions' codes)
     refresh_every: int = 100        # steps between dead-code refreshes (runs through training)
     refresh_threshold: float = 0.015  # a code whose usage share falls below this is refreshed
     l2_codes: bool = True           # quantise on the unit sphere (cosine distance); see NSVQ

@@ -745,16 +745,16 @@ def parse_config(argv=None):
     comments = field_comments(TrainConfig)
     for f in dataclasses.fields(TrainConfig):
         flag = "--" + f.name.replace("_", "-")
-        help = comments.get(f.name, "").replace("%", "%%")
+        text = comments.get(f.name, "").replace("%", "%%")  # argparse formats help with %
         if f.type in (bool, "bool"):
             # Not BooleanOptionalAction: it reads any flag spelt --no-... as False,
             # which would turn --no-ego into "use ego".
-            p.add_argument(flag, dest=f.name, action="store_true", default=f.default, help=help)
+            p.add_argument(flag, dest=f.name, action="store_true", default=f.default, help=text)
             if f.default:
                 p.add_argument("--no-" + flag[2:], dest=f.name, action="store_false", help="the opposite of " + flag)
         else:
             typ = {"int": int, "float": float, "str": str}.get(f.type, f.type) if isinstance(f.type, str) else f.type
-            p.add_argument(flag, type=typ, default=f.default, help=help + f" (default: {f.default!r})")
+            p.add_argument(flag, type=typ, default=f.default, help=text + f" (default: {f.default!r})")
     a = p.parse_args(argv)
     cfg = TrainConfig(**vars(a))
     checks = [(cfg.stage in ("tokenizer", "video", "policy"), f"unknown --stage {cfg.stage!r}; choose tokenizer, video or policy"),

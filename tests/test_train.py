@@ -151,9 +151,9 @@ def test_boolean_flags_mean_what_they_say():
 
 def test_help_is_the_dataclass_comments():
     """--help gives every field its comment, continuation lines included."""
-    help = {f.name: train.field_comments(train.TrainConfig).get(f.name) for f in dataclasses.fields(train.TrainConfig)}
-    assert all(help.values()), [k for k, v in help.items() if not v]
-    assert help["robot_share"].startswith("share of robot clips") and help["robot_share"].endswith("out of the codes)")
+    text = {f.name: train.field_comments(train.TrainConfig).get(f.name) for f in dataclasses.fields(train.TrainConfig)}
+    assert all(text.values()), [k for k, v in text.items() if not v]
+    assert text["robot_share"].startswith("share of robot clips") and text["robot_share"].endswith("out of the codes)")
     p = run_script("train.py", "--help")
     assert "fraction of demos per task for the policy (few-shot: 0.1)" in " ".join(p.stdout.split())
 

@@ -87,7 +87,7 @@ class WAMConfig:
     lambda_action: float = 1.0
     denoise_steps: int = 10         # Euler steps at inference
     action_regression: bool = False  # diagnostic yardstick, not the paper: actions by plain MSE regression (tau = 1, eps = 0)
-    vocab: list = field(default_factory=list)  # instruction words; 0 = <null>, 1 = <unk>
+    vocab: list = field(default_factory=list)  # instruction words; 0 = <null>, 1 = <unk> (unused: unseen words are dropped)
 
     @property
     def video_frames(self):
@@ -295,8 +295,10 @@ class WorldActionModel(nn.Module):
 
     # ------------------------------------------------------------------ inputs
     def words(self, instructions):
-        """Instructions (list of str or None) -> padded word ids (B, W); 0 pads."""
-        ids = [[self._word_index.get(w, 1) for w in tokenize_instruction(s)] if s else []
+        """Instructions (list of str or None) -> padded word ids (B, W); 0 pads. A word
+        outside the training vocabulary has no trained embedding (its row would stay at
+        its random init), so it is dropped: a paraphrase counts by its known words."""
+        ids = [[self._word_index[w] for w in tokenize_instruction(s) if w in self._word_index] if s else []
                for s in instructions]
         W = max(1, max(len(i) for i in ids))
         return torch.tensor([i + [0] * (W - len(i)) for i in ids], dtype=torch.long)

@@ -274,3 +274,17 @@ def test_actions_depend_on_each_camera():
             other = dict(images, **{cam: torch.rand_like(images[cam])})
             b = m.sample(other, words, state, generator=g())["action"]
             assert (a - b).abs().max() > 1e-4, (mode, cam)
+
+
+def test_unseen_words_are_dropped_not_embedded():
+    """A word outside the training vocabulary has no trained embedding, so it is left out
+    of the bag of words: a paraphrase conditions the policy as its known words do."""
+    m = model("fast")
+    images, _, state = inputs()
+    para, known = ["pull the drawer out"] * 2, ["the drawer"] * 2
+    assert torch.equal(m.words(para), m.words(known))
+    assert m.words(["slide it"]).eq(0).all()  # nothing known: the <null> embedding, as with no text
+    with torch.no_grad():
+        tok = lambda s: m.observation_tokens(images, m.words(s), state)[0]
+        assert torch.equal(tok(para), tok(known))
+        assert not torch.equal(tok(para), tok(["open the drawer"] * 2))

@@ -74,7 +74,7 @@ class TrainConfig:
     stop_after: int = 0             # stop (checkpointed, resumable) once this step is reached; 0 = never
 
 
-DEFAULT_STEPS = {"default": {"tokenizer": 1200, "video": 500, "policy": 2500},
+DEFAULT_STEPS = {"default": {"tokenizer": 600, "video": 500, "policy": 2500},
                  "tiny": {"tokenizer": 6, "video": 4, "policy": 6}}
 # With the residual keypoint stem the policy fits faster at 1e-3 than at 3e-4 (one
 # task, 1500 steps: the block lifted in 70% of episodes against 35%).

@@ -74,9 +74,9 @@ class TrainConfig:
     stop_after: int = 0             # stop (checkpointed, resumable) once this step is reached; 0 = never
 
 
-# 600 tokenizer steps keep `train.py --mode lawa` inside 30 min on 2 cores; 1200 kept more of the
-# arm's motion in the codes (action probe 0.620 against 0.533) but not more LAWA success (72.0 against
-# 70.8 over three seeds).
+# 600 tokenizer steps keep `train.py --mode lawa` near 30 min on 2 cores (29:01 on a fresh clone);
+# 1200 kept more of the arm's motion in the codes (action probe 0.620 against 0.533) but not
+# measurably more LAWA success (72.0 against 70.8 over three seeds, inside the seed spread).
 DEFAULT_STEPS = {"default": {"tokenizer": 600, "video": 500, "policy": 2500},
                  "tiny": {"tokenizer": 6, "video": 4, "policy": 6}}
 # With the residual keypoint stem the policy fits faster at 1e-3 than at 3e-4 (one

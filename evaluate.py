@@ -1,12 +1,14 @@
-"""Evaluation: the paper's experiments at CPU scale (Experiments; Tables 1, 2, 5, 6
-and Figure 7), side by side for fast / joint / lawa.
+"""Evaluation: the paper's experiments at CPU scale (Experiments; Tables 1, 2, 3, 5
+and Figure 4, numbered as in the paper), side by side for fast / joint / lawa.
 
   python evaluate.py                               # Table 1: success per task, 95% intervals,
                                                    #   and where each first grasp went
-  python evaluate.py --latency                     # Table 6: per-chunk latency, interleaved
+  python evaluate.py --split test --episodes 50    # the same on the test seeds (final tables only)
   python evaluate.py --perturb all                 # Table 2: zero-shot robustness
-  python evaluate.py --latent-intervention gaussian   # Table 5 (or: shuffle)
-  python evaluate.py --imagine                     # imagined intentions + Figure 7 attention
+  python evaluate.py --latent-intervention gaussian   # Table 3 (or: shuffle)
+  python evaluate.py --latency                     # Table 5: per-chunk latency, interleaved
+  python evaluate.py --imagine                     # Figure 4 attention + imagined intentions
+  python evaluate.py --compare A.json@mode=lawa B.json@mode=fast   # paired difference, same episodes
   python evaluate.py --tokenizer                   # tokenizer metrics, action probe (experiments/tokenizer_probe.py)
   python evaluate.py --heading                     # first-chunk heading (experiments/heading.py)
 
@@ -30,7 +32,8 @@ import train
 import wam
 import xarm_env
 
-DEFAULT_EPISODES = 20  # per mode and task: 3 modes x 4 tasks x 20 fits in 10 minutes on 2 cores
+DEFAULT_EPISODES = 20  # per mode and task
+NUM_ENVS = 16          # episodes side by side (--num-envs)
 EXEC_STEPS = 2         # actions executed per predicted chunk of 8 (receding horizon; at 4 one LAWA's insert fell 66% -> 36%)
 
 
@@ -48,56 +51,311 @@ def wilson_interval(successes, n, z=1.96):
     return (max(0.0, centre - half), min(1.0, centre + half))
 
 
+# Two-sided 95% quantiles of Student's t for 1-30 degrees of freedom (beyond: the normal's 1.96).
+T975 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145, 2.131,
+        2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042)
+
+
+def mcnemar_exact(b, c):
+    """Two-sided exact McNemar p-value from the discordant pairs: b episodes won by A
+    only, c by B only (under the null each discordant pair is a fair coin)."""
+    n = b + c
+    if n == 0:
+        return 1.0
+    tail = sum(math.comb(n, k) for k in range(min(b, c) + 1)) / 2 ** n
+    return min(1.0, 2 * tail)
+
+
+def paired_difference(a, b, n_boot=10_000, seed=0):
+    """Success of A minus B (percentage points) on the same episodes: a, b are lists of
+    records, paired by (task, seed, perturbation). Per task and on average: the
+    difference, a 95% paired-bootstrap interval (episodes resampled within each task,
+    so every task keeps its weight), the discordant pairs and McNemar's exact p."""
+    key = lambda r: (r["task"], r["seed"], r.get("perturbation", "none"))
+    A, B = {key(r): bool(r["success"]) for r in a}, {key(r): bool(r["success"]) for r in b}
+    if len(A) != len(a) or len(B) != len(b):
+        raise ValueError("a result file holds an episode twice: select one mode or intervention with @key=value")
+    if set(A) != set(B):
+        only = sorted(set(A) ^ set(B))[:3]
+        raise ValueError(f"the two sides are not on the same episodes ({len(A)} and {len(B)} episodes; "
+                         f"e.g. {only} is on one side only)")
+    rng = np.random.default_rng(seed)
+    tasks = list(dict.fromkeys(k[0] for k in A))
+    out, boot_sum = {}, np.zeros(n_boot)
+    for task in tasks + ["average"]:
+        keys = [k for k in A if task == "average" or k[0] == task]
+        d = np.array([A[k] - B[k] for k in keys], float)
+        if task != "average":
+            boots = d[rng.integers(len(d), size=(n_boot, len(d)))].sum(1)
+            boot_sum += boots
+            boot = boots / len(d)
+        else:
+            boot = boot_sum / len(d)
+        wins, losses = int((d > 0).sum()), int((d < 0).sum())
+        out[task] = {"diff": 100 * float(d.mean()), "ci95": [100 * float(x) for x in np.percentile(boot, [2.5, 97.5])],
+                     "a": 100 * float(np.mean([A[k] for k in keys])), "b": 100 * float(np.mean([B[k] for k in keys])),
+                     "a_only": wins, "b_only": losses, "mcnemar_p": mcnemar_exact(wins, losses), "n": len(keys)}
+    return out
+
+
+def seed_interval(diffs):
+    """Mean of per-training-seed differences with a 95% t-interval (None for one seed)."""
+    d = np.asarray(diffs, float)
+    if len(d) < 2:
+        return {"mean": float(d.mean()), "ci95": None, "per_seed": d.tolist()}
+    half = (T975[len(d) - 2] if len(d) - 1 <= len(T975) else 1.96) * d.std(ddof=1) / math.sqrt(len(d))
+    return {"mean": float(d.mean()), "ci95": [float(d.mean() - half), float(d.mean() + half)], "per_seed": d.tolist()}
+
+
+def verdict(ci, a="A", b="B"):
+    """One phrase for an interval of A - B."""
+    if ci is None:
+        return "one seed: no seed-level interval"
+    return f"{a} > {b}" if ci[0] > 0 else f"{b} > {a}" if ci[1] < 0 else "unsettled (the interval includes 0)"
+
+
+def load_side(spec):
+    """A side of --compare: 'FILE[,FILE...][@key=value[+key=value]]', one file per training
+    seed, each an *_info.json written by this file; the filter picks records (a mode,
+    an intervention). Returns [(path, info, records)]."""
+    paths, _, flt = spec.partition("@")
+    cond = dict(kv.split("=", 1) for kv in flt.split("+") if kv) if flt else {}
+    out = []
+    for path in [p for p in paths.split(",") if p]:
+        if not os.path.exists(path):
+            raise FileNotFoundError(f"--compare: no result file {path}")
+        info = train.read_json(path)
+        recs = [r for r in info.get("per_episode", []) if all(str(r.get(k)) == v for k, v in cond.items())]
+        if not recs:
+            raise ValueError(f"--compare: no episodes in {path} match {cond or 'the file'}")
+        out.append((path, info, recs))
+    return out
+
+
+def compare(spec_a, spec_b, n_boot=10_000):
+    """Paired comparison of two result sides (see load_side): per training seed, the
+    paired difference on the same episodes; over seeds, the seed-level interval."""
+    A, B = load_side(spec_a), load_side(spec_b)
+    if len(A) != len(B):
+        raise ValueError(f"--compare: {len(A)} files against {len(B)}; give one file per training seed on each side")
+    per_seed = []
+    for (pa, ia, ra), (pb, ib, rb) in zip(A, B):
+        for field in ("benchmark_version", "split", "exec_steps"):
+            if ia.get(field) != ib.get(field):
+                raise ValueError(f"--compare: {pa} and {pb} differ in {field} ({ia.get(field)} vs {ib.get(field)})")
+        per_seed.append({"a": pa, "b": pb, **paired_difference(ra, rb, n_boot)})
+    tasks = [k for k in per_seed[0] if k not in ("a", "b")]
+    over = {t: seed_interval([p[t]["diff"] for p in per_seed]) for t in tasks}
+    name_a, name_b = (s.partition("@")[2] or "A" for s in (spec_a, spec_b))
+    lines = [f"### Paired comparison: A = {spec_a}, B = {spec_b}", "",
+             "| training seed | " + " | ".join(tasks) + " | McNemar p (average) |", "|---|" + "---|" * (len(tasks) + 1)]
+    for i, p in enumerate(per_seed):
+        lines.append(f"| {i} | " + " | ".join(f"{p[t]['diff']:+.1f} [{p[t]['ci95'][0]:+.1f}, {p[t]['ci95'][1]:+.1f}]"
+                                              for t in tasks) + f" | {p['average']['mcnemar_p']:.3g} |")
+    if len(per_seed) > 1:
+        lines.append("| seeds (t) | " + " | ".join(f"{over[t]['mean']:+.1f} [{over[t]['ci95'][0]:+.1f}, "
+                                                   f"{over[t]['ci95'][1]:+.1f}]" for t in tasks) + " | |")
+    ci = over["average"]["ci95"] if len(per_seed) > 1 else per_seed[0]["average"]["ci95"]
+    lines.append(f"\nA - B in points of success: per training seed a 95% paired-bootstrap interval over "
+                 f"episodes; over seeds a 95% t-interval of the per-seed differences. Average: "
+                 f"{verdict(ci, name_a, name_b)}.\n")
+    print("\n".join(lines))
+    return {"per_seed": per_seed, "over_seeds": over}
+
+
 # ----------------------------------------------------------------------------
-# Rollouts
+# Rollouts: N environments side by side, one batched policy call per chunk
 # ----------------------------------------------------------------------------
+# CPU kernels pick their algorithm by the number of rows: a convolution at batch 1,
+# a matrix product of 1-3 rows, or the last rows of a batch that is not a multiple of 4
+# sum in another order than the rest, and a closed loop amplifies that 1e-6 into
+# another episode. Every policy call therefore pads its batch to a multiple of
+# ROW_BLOCK rows (copies of its last row): then the kernels measured here give a row
+# the same bits at any batch size and any position in it (tests/test_batched_eval.py),
+# so an episode's outcome does not depend on which episodes share its batch.
+ROW_BLOCK = 4
+
+
+def _env_command(env, cmd):
+    """("reset", seed) or ("step", action) on one env -> what the rollout loop reads."""
+    kind, arg = cmd
+    if kind == "reset":
+        obs, _ = env.reset(seed=arg)
+        success, unstable, truncated = False, False, False
+    else:
+        obs, _, _, truncated, info = env.step(arg)
+        success, unstable = bool(info["is_success"]), bool(info.get("unstable"))
+    return {"obs": obs, "success": success, "unstable": unstable, "truncated": bool(truncated),
+            "grasp": env.grasp_target(), "render_s": env.render_seconds}
+
+
+def _env_worker(conn, task, options, slots):
+    """A worker process: the envs of `slots`, answering lists of (slot, command)."""
+    import os as _os
+    _os.environ.setdefault("MUJOCO_GL", "egl")
+    torch.set_num_threads(1)
+    envs = {i: xarm_env.make_env(task, masks=False, **options) for i in slots}
+    try:
+        while (msg := conn.recv()) is not None:
+            conn.send([(i, _env_command(envs[i], c)) for i, c in msg])
+    finally:
+        for e in envs.values():
+            e.close()
+
+
+class EnvPool:
+    """`n` environments of one task, stepped in this process (workers = 0) or in
+    `workers` processes (each owns every workers-th slot). run({slot: command})
+    returns {slot: result}; results do not depend on where an env lives."""
+
+    def __init__(self, task, n, workers=0, **options):
+        self.workers, self.conns, self.procs, self.envs = workers, [], [], {}
+        if workers:
+            import multiprocessing as mp
+            ctx = mp.get_context("spawn")  # a fresh process: no inherited GL context
+            for w in range(workers):
+                a, b = ctx.Pipe()
+                p = ctx.Process(target=_env_worker, args=(b, task, options, list(range(w, n, workers))), daemon=True)
+                p.start()
+                self.conns.append(a)
+                self.procs.append(p)
+        else:
+            self.envs = {i: xarm_env.make_env(task, masks=False, **options) for i in range(n)}
+
+    def run(self, cmds):
+        if not self.workers:
+            return {i: _env_command(self.envs[i], c) for i, c in cmds.items()}
+        parts = [[(i, c) for i, c in cmds.items() if i % self.workers == w] for w in range(self.workers)]
+        for conn, part in zip(self.conns, parts):
+            if part:
+                conn.send(part)
+        return {i: r for conn, part in zip(self.conns, parts) if part for i, r in conn.recv()}
+
+    def close(self):
+        for e in self.envs.values():
+            e.close()
+        for conn in self.conns:
+            conn.send(None)
+        for p in self.procs:
+            p.join(timeout=10)
+
+
+def policy_chunks(model, observations, generators, latent_hook=None):
+    """One batched policy call: a list of observations -> action chunks (n, H, A).
+    Row i's noise comes from generators[i]; the batch is padded to a multiple of ROW_BLOCK."""
+    n = len(observations)
+    rows = observations + [observations[-1]] * (-n % ROW_BLOCK)
+    gens = list(generators) + [torch.Generator().manual_seed(0) for _ in range(len(rows) - n)]
+    obs = {k: np.stack([o[k] for o in rows]) for k in ("base", "wrist", "state")}
+    hook = latent_hook(gens) if latent_hook is not None else None
+    return model.predict_action_chunk(obs, [o["instruction"] for o in rows], generator=gens, latent_hook=hook)[:n]
+
+
+class Episode:
+    """One closed-loop episode's state in a slot of the pool."""
+
+    def __init__(self, task, seed, first, record):
+        self.task, self.seed, self.record = task, seed, record
+        self.generator = torch.Generator().manual_seed(seed)  # the policy's noise: the episode's own
+        self.obs, self.start, self.grasp = first["obs"], first["grasp"], first["grasp"]
+        self.queue, self.frames, self.t = [], [], 0
+        self.close_xy, self.moved, self.grip = None, 0.0, -1.0  # grasp diagnostics; the env resets the gripper open
+        self.success, self.unstable = False, False
+
+    def next_action(self):
+        action = self.queue.pop(0)
+        if self.record:
+            self.frames.append(np.concatenate([self.obs["base"], self.obs["wrist"]], 1))
+        if self.close_xy is None and action[4] > 0 >= self.grip:  # the first closing of the gripper; state[:3]: tool centre
+            self.close_xy = float(np.linalg.norm(self.obs["state"][:2] - self.grasp[:2]))
+        self.grip = action[4]
+        return action
+
+    def observe(self, r):
+        """Take one step's result; True when the episode has ended."""
+        self.t += 1
+        self.obs, self.grasp = r["obs"], r["grasp"]
+        # How far the grasp target has been carried: lifted (objects) or pulled (the handle).
+        self.moved = max(self.moved, float(abs(r["grasp"] - self.start)[0 if self.task == "drawer" else 2]))
+        if r["unstable"]:
+            warnings.warn(f"{self.task} seed {self.seed}: physics went unstable; counted as a failure")
+            self.unstable = True
+        self.success = r["success"] and not r["unstable"]
+        done = r["unstable"] or r["success"] or r["truncated"]
+        if done and self.record:
+            self.frames.append(np.concatenate([self.obs["base"], self.obs["wrist"]], 1))
+        return done
+
+    def result(self):
+        # close_xy_mm: horizontal distance from the tool centre to the grasp target when the
+        # gripper first closes (None: it never closed); moved_mm: how far the target rose
+        # (the handle: how far it was pulled). They say where a failure happened.
+        return {"success": self.success, "steps": self.t, "unstable": self.unstable,
+                "frames": self.frames if self.record else None,
+                "close_xy_mm": None if self.close_xy is None else round(1000 * self.close_xy, 1),
+                "moved_mm": round(1000 * self.moved, 1)}
+
+
+def rollouts(model, task, seeds, perturbation="none", severity=1.0, latent_hook=None, record=(),
+             exec_steps=EXEC_STEPS, num_envs=None, workers=0, timing=None, on_done=None):
+    """Closed-loop episodes of one task from `seeds`, `num_envs` at a time. All live
+    episodes share one policy call per chunk; an ended episode's slot takes the next
+    seed at the next chunk boundary. Each episode's outcome depends only on its seed
+    (its layout, and its policy noise from a generator seeded by it), not on N or on
+    `workers`. latent_hook: generators -> hook (Table 3). record: seeds to keep frames
+    of. timing: a dict that collects policy / env / render seconds. Returns results
+    in the order of `seeds`."""
+    seeds, n = list(seeds), max(1, min(num_envs or NUM_ENVS, len(seeds)))
+    pool = EnvPool(task, n, workers, perturbation=perturbation, severity=severity)
+    slots, pending, results = [None] * n, list(seeds), {}
+    clock = timing if timing is not None else {}
+    render0 = {}
+    try:
+        while pending or any(slots):
+            # Chunk boundary: every live episode has executed its chunk; free slots refill.
+            free = {i: ("reset", pending.pop(0)) for i in range(n) if slots[i] is None and pending}
+            t0 = time.perf_counter()
+            for i, r in pool.run(free).items():
+                slots[i] = Episode(task, free[i][1], r, free[i][1] in record)
+                clock["render_s"] = clock.get("render_s", 0.0) + r["render_s"] - render0.get(i, 0.0)
+                render0[i] = r["render_s"]
+            t1 = time.perf_counter()
+            live = [i for i in range(n) if slots[i] is not None]
+            chunks = policy_chunks(model, [slots[i].obs for i in live], [slots[i].generator for i in live], latent_hook)
+            t2 = time.perf_counter()
+            for i, chunk in zip(live, chunks):
+                slots[i].queue = list(chunk[:exec_steps])
+            for _ in range(exec_steps):
+                step = {i: ("step", slots[i].next_action()) for i in live if slots[i] is not None}
+                for i, r in pool.run(step).items():
+                    clock["render_s"] = clock.get("render_s", 0.0) + r["render_s"] - render0[i]
+                    render0[i] = r["render_s"]
+                    if slots[i].observe(r):
+                        results[slots[i].seed] = slots[i].result()
+                        if on_done is not None:
+                            on_done(results[slots[i].seed])
+                        slots[i] = None
+            t3 = time.perf_counter()
+            clock["policy_s"] = clock.get("policy_s", 0.0) + t2 - t1
+            clock["env_s"] = clock.get("env_s", 0.0) + (t1 - t0) + (t3 - t2)
+            clock["policy_calls"] = clock.get("policy_calls", 0) + 1
+            clock["policy_rows"] = clock.get("policy_rows", 0) + len(live)
+    finally:
+        pool.close()
+    return [results[s] for s in seeds]
+
+
 def rollout(model, task, seed, perturbation="none", severity=1.0, latent_hook=None, record=False,
             exec_steps=EXEC_STEPS):
-    """One closed-loop episode. The policy's noise is seeded by the episode seed,
-    so the same checkpoint and seeds give identical results."""
-    env = xarm_env.make_env(task, perturbation=perturbation, severity=severity)
-    obs, info = env.reset(seed=seed)
-    g = torch.Generator().manual_seed(seed)
-    hook = latent_hook(g) if latent_hook is not None else None
-    queue, frames, success, unstable = [], [], False, False
-    start = env.grasp_target()
-    close_xy, moved, grip = None, 0.0, -1.0  # grasp diagnostics (see below); the env resets the gripper open
-    for t in range(env.max_steps):
-        if not queue:
-            chunk = model.predict_action_chunk(obs, obs["instruction"], generator=g, latent_hook=hook)[0]
-            queue = list(chunk[:exec_steps])
-        if record:
-            frames.append(np.concatenate([obs["base"], obs["wrist"]], 1))
-        action = queue.pop(0)
-        if close_xy is None and action[4] > 0 >= grip:  # the first closing of the gripper
-            close_xy = float(np.linalg.norm(obs["state"][:2] - env.grasp_target()[:2]))  # state[:3]: tool centre
-        grip = action[4]
-        obs, _, terminated, truncated, info = env.step(action)
-        # How far the grasp target has been carried: lifted (objects) or pulled (the handle).
-        moved = max(moved, float(abs(env.grasp_target() - start)[0 if task == "drawer" else 2]))
-        if info.get("unstable"):
-            warnings.warn(f"{task} seed {seed}: physics went unstable; counted as a failure")
-            unstable = True
-            break
-        if info["is_success"]:
-            success = True
-            break
-        if truncated:
-            break
-    if record:
-        frames.append(np.concatenate([obs["base"], obs["wrist"]], 1))
-    env.close()
-    # close_xy_mm: horizontal distance from the tool centre to the grasp target when the
-    # gripper first closes (None: it never closed); moved_mm: how far the target rose
-    # (the handle: how far it was pulled). They say where a failure happened.
-    return {"success": success, "steps": t + 1, "unstable": unstable, "frames": frames if record else None,
-            "close_xy_mm": None if close_xy is None else round(1000 * close_xy, 1), "moved_mm": round(1000 * moved, 1)}
+    """One closed-loop episode (rollouts() with one seed)."""
+    return rollouts(model, task, [seed], perturbation, severity, latent_hook, (seed,) if record else (),
+                    exec_steps, num_envs=1)[0]
 
 
 def latent_hooks(cfg, sigma=1.0):
-    """Table 5's inputs: {name: (generator -> hook on the model-visible latent) or None}."""
-    return {"unperturbed": None, "gaussian": lambda g: wam.gaussian_latent_hook(sigma, g),
-            "shuffle": lambda g: wam.shuffle_latent_hook(cfg, g)}
+    """Table 3's inputs: {name: (generators, one per row -> hook on the model-visible latent) or None}."""
+    return {"unperturbed": None, "gaussian": lambda gens: wam.gaussian_latent_hook(sigma, gens),
+            "shuffle": lambda gens: wam.shuffle_latent_hook(cfg, gens)}
 
 
 def write_video(path, frames, fps=10, scale=4):
@@ -123,7 +381,19 @@ def write_stills(path, frames, n=6, scale=2):
         cv2.imwrite(tmp, strip[..., ::-1])
 
 
+def file_hash(path):
+    """First 16 hex digits of a file's SHA-256: which checkpoint a result came from."""
+    import hashlib
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()[:16]
+
+
 def find_policies(runs, modes):
+    """{mode: EMA policy} from <runs>/<mode>/ckpt.pt; each model keeps its checkpoint's
+    path and hash in .source (for eval_info.json)."""
     found = {}
     for m in modes:
         path = os.path.join(runs, m, "ckpt.pt")
@@ -133,6 +403,7 @@ def find_policies(runs, modes):
                 print(f"warning: {path} is from an unfinished run; evaluating it anyway", file=sys.stderr)
             if model.cfg.mode != m:
                 raise ValueError(f"checkpoint {path} is a {model.cfg.mode!r} model, expected {m!r}")
+            model.source = {"path": os.path.abspath(path), "sha256": file_hash(path), "done": bool(state.get("done"))}
             found[m] = model
     if not found:
         raise FileNotFoundError(f"no trained policy under {runs}/{{{','.join(modes)}}}/ckpt.pt; "
@@ -141,21 +412,29 @@ def find_policies(runs, modes):
 
 
 def evaluate_success(models, tasks, episodes, seed0, perturbation="none", severity=1.0, latent_hook=None,
-                     videos_dir=None, videos_per=1, desc="eval", exec_steps=EXEC_STEPS):
-    """Every (mode, task, episode). Returns per-episode records."""
+                     videos_dir=None, videos_per=1, desc="eval", exec_steps=EXEC_STEPS, num_envs=None, workers=0,
+                     timing=None):
+    """Every (mode, task, episode), episodes of a task `num_envs` at a time. Returns
+    per-episode records, in (mode, task, seed) order."""
     from tqdm import tqdm
     records = []
-    total = len(models) * len(tasks) * episodes
-    bar = tqdm(total=total, desc=desc, dynamic_ncols=True)
-    wins = 0
+    bar = tqdm(total=len(models) * len(tasks) * episodes, desc=desc, dynamic_ncols=True)
+    wins = [0, 0]
+
+    def done(r):
+        wins[0], wins[1] = wins[0] + r["success"], wins[1] + 1
+        bar.update(1)
+        bar.set_postfix(success=f"{wins[0] / wins[1]:.2f}")
+
     for mode, model in models.items():
         hook = latent_hook if mode == "lawa" else None
         for task in tasks:
-            for i in range(episodes):
-                seed = seed0 + i
-                rec = videos_dir is not None and i < videos_per
-                r = rollout(model, task, seed, perturbation, severity, hook, record=rec, exec_steps=exec_steps)
-                if rec:
+            seeds = [seed0 + i for i in range(episodes)]
+            recorded = seeds[:videos_per] if videos_dir is not None else []
+            results = rollouts(model, task, seeds, perturbation, severity, hook, recorded, exec_steps, num_envs,
+                               workers, timing, done)
+            for seed, r in zip(seeds, results):
+                if seed in recorded:
                     os.makedirs(videos_dir, exist_ok=True)
                     tag = "" if perturbation == "none" else f"_{perturbation}"
                     name = os.path.join(videos_dir, f"{mode}_{task}{tag}_seed{seed}")
@@ -164,9 +443,6 @@ def evaluate_success(models, tasks, episodes, seed0, perturbation="none", severi
                 records.append({"mode": mode, "task": task, "seed": seed, "success": bool(r["success"]),
                                 "steps": r["steps"], "unstable": r["unstable"], "perturbation": perturbation,
                                 "close_xy_mm": r["close_xy_mm"], "moved_mm": r["moved_mm"]})
-                wins += r["success"]
-                bar.update(1)
-                bar.set_postfix(success=f"{wins / len(records):.2f}")
     bar.close()
     return records
 
@@ -230,7 +506,7 @@ def bar_chart(agg, path):
 
 
 # ----------------------------------------------------------------------------
-# Latency (Table 6)
+# Latency (Table 5)
 # ----------------------------------------------------------------------------
 def measure_latency(fns, n=30, warmup=5, sync=lambda: None):
     """Median wall time (ms) of each callable, calls interleaved round-robin after warm-up
@@ -258,7 +534,7 @@ def chunk_flops(fn):
 
 def latency_models(runs, device="cpu"):
     """Each mode's policy from <runs>/<mode>/ckpt.pt, or at random init where none exists
-    (latency does not depend on the weights); loaded once for every row of Table 6."""
+    (latency does not depend on the weights); loaded once for every row of Table 5."""
     vocab = train.instruction_vocabulary()
     models, source = {}, {}
     for mode in wam.MODES:
@@ -315,7 +591,7 @@ def operator_calls(fn):
 
 
 # ----------------------------------------------------------------------------
-# Looking inside: imagined intentions and action-to-vision attention (Figure 7)
+# Looking inside: imagined intentions and action-to-vision attention (Figure 4)
 # ----------------------------------------------------------------------------
 @torch.no_grad()
 def imagined_intentions(lawa, tokenizer, out_dir, tasks, seed):
@@ -360,7 +636,7 @@ def imagined_intentions(lawa, tokenizer, out_dir, tasks, seed):
 
 
 def attention_maps(models, out_dir, tasks, seed):
-    """Figure 7: the action tokens' last-layer attention over the base-camera tokens (the
+    """Figure 4: the action tokens' last-layer attention over the base-camera tokens (the
     first 16 obs tokens), for fast and lawa, a few steps into an episode of each task."""
     import cv2
     os.makedirs(out_dir, exist_ok=True)
@@ -405,8 +681,9 @@ def tokenizer_table(a, out):
     return tokenizer_probe.tokenizer_table(a.tokenizer_ckpt or os.path.join(a.runs, "tokenizer", "ckpt.pt"), a.data, out)
 
 
-def table6(a, out):
-    """Per-chunk latency at batch 1 and at --latency-batch, eager (and compiled with --compile)."""
+def table5(a, out):
+    """Table 5: per-chunk latency at batch 1 and at --latency-batch (the evaluation's
+    batch, --num-envs), eager (and compiled with --compile)."""
     res = {}
     models, source = latency_models(a.runs, a.device)
     for batch in sorted({1, a.latency_batch}):
@@ -419,17 +696,22 @@ def table6(a, out):
                     raise
                 print(f"warning: torch.compile failed ({type(e).__name__}: {str(e).splitlines()[0][:200]}); "
                       f"no compiled row", file=sys.stderr)
+            else:
+                for m in wam.MODES:
+                    res[key][f"{m}_ms_per_env"] = res[key][f"{m}_ms"] / batch
     print(f"| setting ({a.device}) | fast ms | joint ms | lawa ms | LAWA/Joint (paper 0.571) | LAWA/Fast (paper 1.72) | "
-          "per mode: o_t ms, ms and torch operators per denoising step |\n|---|---|---|---|---|---|---|")
+          "ms per env (fast / joint / lawa) | per mode: o_t ms, ms and torch operators per denoising step |\n"
+          "|---|---|---|---|---|---|---|---|")
     for key, r in res.items():
         r["lawa_joint"], r["lawa_fast"] = r["lawa_ms"] / r["joint_ms"], r["lawa_ms"] / r["fast_ms"]
         parts = "; ".join(f"{m} {r[m + '_obs_ms']:.1f}, {r[m + '_step_ms']:.2f}, {r.get(m + '_step_ops', 'compiled')}"
                           for m in wam.MODES)
+        per_env = " / ".join(f"{r[m + '_ms_per_env']:.1f}" for m in wam.MODES)
         print(f"| {key} | {r['fast_ms']:.1f} | {r['joint_ms']:.1f} | {r['lawa_ms']:.1f} | {r['lawa_joint']:.3f} | "
-              f"{r['lawa_fast']:.3f} | {parts} |")
+              f"{r['lawa_fast']:.3f} | {per_env} | {parts} |")
         if "fast_gflop" in r:  # compute: hardware-independent, unlike the milliseconds
             print(f"| {key}: GFLOP per chunk | {r['fast_gflop']:.3f} | {r['joint_gflop']:.3f} | {r['lawa_gflop']:.3f} | "
-                  f"{r['lawa_gflop'] / r['joint_gflop']:.3f} | {r['lawa_gflop'] / r['fast_gflop']:.3f} | |")
+                  f"{r['lawa_gflop'] / r['joint_gflop']:.3f} | {r['lawa_gflop'] / r['fast_gflop']:.3f} | | |")
     print("weights: " + ", ".join(f"{m} {s}" for m, s in source.items()))
     train.write_json(os.path.join(out, "latency.json"), res)
     return res
@@ -440,7 +722,8 @@ def heading_table(a, out):
     return heading.heading_table(find_policies(a.runs, a.modes), a.tasks, a.episodes, a.seed, out)
 
 
-def figure7(a, out):
+def figure4(a, out):
+    """Figure 4 (attention maps), with LAWA's imagined intentions decoded beside them."""
     models = find_policies(a.runs, a.modes)
     written = []
     if "lawa" in models:
@@ -452,7 +735,8 @@ def figure7(a, out):
     return {"written": written}
 
 
-def table5(a, out):
+def table3(a, out):
+    """Table 3: LAWA unperturbed and with its model-visible latent state perturbed."""
     models = find_policies(a.runs, a.modes)
     if "lawa" not in models:
         raise FileNotFoundError(f"--latent-intervention needs a lawa policy at {a.runs}/lawa/ckpt.pt")
@@ -461,23 +745,23 @@ def table5(a, out):
     records, summary = [], {}
     for name in ("unperturbed", a.latent_intervention):
         recs = evaluate_success(lawa, a.tasks, a.episodes, a.seed, latent_hook=hooks[name], desc=f"lawa {name}",
-                                exec_steps=a.exec_steps)
+                                **rollout_args(a))
         for r in recs:
             r["intervention"] = name
         records += recs
         summary[name] = aggregate(recs)["lawa"]["average"]["pc_success"]
-    md = ("### Latent-action interventions (Table 5)\n\n| input | SR (%) |\n|---|---|\n"
+    md = ("### Latent-action interventions (Table 3)\n\n| input | SR (%) |\n|---|---|\n"
           + "".join(f"| {k} | {v:.1f} |\n" for k, v in summary.items()))
-    return write_rollouts(a, out, f"intervention_{a.latent_intervention}", records, summary, md)
+    return write_rollouts(a, out, f"intervention_{a.latent_intervention}", records, summary, md, lawa)
 
 
 def table2(a, out):
+    """Table 2: zero-shot robustness to the perturbations."""
     models = find_policies(a.runs, a.modes)
     records, summary = [], {}
     for x in a.perturb:
         recs = evaluate_success(models, a.tasks, a.episodes, a.seed, x, a.severity, desc=f"perturb {x}",
-                                videos_dir=os.path.join(out, "videos"), videos_per=min(a.videos, 1),
-                                exec_steps=a.exec_steps)
+                                videos_dir=os.path.join(out, "videos"), videos_per=min(a.videos, 1), **rollout_args(a))
         records += recs
         for mode, per in aggregate(recs).items():
             summary.setdefault(mode, {})[x] = per["average"]["pc_success"]
@@ -487,34 +771,53 @@ def table2(a, out):
     md = ("### Zero-shot robustness (Table 2)\n\n| mode | " + " | ".join(cols) + " |\n|---|" + "---|" * len(cols)
           + "\n" + "".join(f"| {m} | " + " | ".join(f"{v[c]:.1f}" for c in cols) + " |\n" for m, v in summary.items())
           + f"\nSuccess (%), severity {a.severity}, {a.episodes} episodes per task, mode and perturbation.\n")
-    return write_rollouts(a, out, "perturb", records, summary, md)
+    return write_rollouts(a, out, "perturb", records, summary, md, models)
 
 
 def table1(a, out):
+    """Table 1: success per mode and task."""
     models = find_policies(a.runs, a.modes)
     records = evaluate_success(models, a.tasks, a.episodes, a.seed, videos_dir=os.path.join(out, "videos"),
-                               videos_per=a.videos, exec_steps=a.exec_steps)
+                               videos_per=a.videos, **rollout_args(a))
     agg = aggregate(records)
     md = table(records, "Success (Table 1)")
     bar_chart(agg, os.path.join(out, "success.png"))
     summary = {m: {"average": per["average"]["pc_success"] / 100,
                    **{t: per[t]["pc_success"] / 100 for t in a.tasks}} for m, per in agg.items()}
-    return write_rollouts(a, out, "eval", records, summary, md)
+    return write_rollouts(a, out, "eval", records, summary, md, models)
 
 
-def write_rollouts(a, out, name, records, summary, md):
-    """Print a rollout table; write <name>_info.json (every episode) and its markdown."""
+def compare_table(a, out):
+    """Paired comparison of two result files (or one per training seed on each side)."""
+    res = compare(*a.compare, n_boot=a.bootstrap)
+    train.write_json(os.path.join(out, "compare.json"), res)
+    return {"over_seeds": res["over_seeds"]}
+
+
+def rollout_args(a):
+    """The closed loop's settings from the command line, and a clock for eval_info.json."""
+    a.timing = getattr(a, "timing", {})
+    return {"exec_steps": a.exec_steps, "num_envs": a.num_envs, "workers": a.workers, "timing": a.timing}
+
+
+def write_rollouts(a, out, name, records, summary, md, models):
+    """Print a rollout table; write <name>_info.json (every episode, and where it came
+    from: split, benchmark, checkpoints, batch, wall time) and its markdown."""
     print(md)
     info = {"per_episode": records, "aggregated": aggregate(records) if records else {}, "summary": summary,
-            "episodes": a.episodes, "seed": a.seed, "exec_steps": a.exec_steps}
+            "split": a.split, "benchmark_version": xarm_env.BENCHMARK_VERSION, "episodes": a.episodes, "seed": a.seed,
+            "exec_steps": a.exec_steps, "num_envs": a.num_envs, "workers": a.workers,
+            "checkpoints": {m: model.source for m, model in models.items()},
+            "wall_s": round(time.time() - a.start, 1), "timing": {k: round(v, 2) for k, v in a.timing.items()},
+            "torch": torch.__version__, "command": " ".join(sys.argv)}
     train.write_json(os.path.join(out, f"{name}_info.json"), info)
     train.write_text(os.path.join(out, "results.md" if name == "eval" else f"{name}_results.md"), md + "\n")
     return summary
 
 
 # The flag that selects each table (checked in this order); none of them: Table 1.
-COMMANDS = (("tokenizer", tokenizer_table), ("latency", table6), ("heading", heading_table), ("imagine", figure7),
-            ("latent_intervention", table5), ("perturb", table2))
+COMMANDS = (("compare", compare_table), ("tokenizer", tokenizer_table), ("latency", table5),
+            ("heading", heading_table), ("imagine", figure4), ("latent_intervention", table3), ("perturb", table2))
 
 
 def main(argv=None):
@@ -524,18 +827,30 @@ def main(argv=None):
     p.add_argument("--episodes", type=int, default=DEFAULT_EPISODES, help="episodes per mode and task")
     p.add_argument("--runs", default="runs", help="directory holding runs/<mode>/ckpt.pt")
     p.add_argument("--out", default="", help="output directory (default <runs>/eval)")
-    p.add_argument("--seed", type=int, default=xarm_env.EVAL_SEED_OFFSET, help="first evaluation seed")
-    p.add_argument("--latency", action="store_true", help="Table 6: per-chunk latency of the three modes")
+    p.add_argument("--split", default="val", choices=list(xarm_env.SPLIT_SEEDS),
+                   help="episode seeds: val (from 1,000,000; every choice is made here) or test (from 3,000,000; "
+                   "the final tables only)")
+    p.add_argument("--seed", type=int, default=None, help="first episode seed (default: the split's first)")
+    p.add_argument("--num-envs", type=int, default=NUM_ENVS, help="episodes run side by side, one batched policy "
+                   "call per chunk (outcomes do not depend on it)")
+    p.add_argument("--workers", type=int, default=0, help="step the environments in this many worker processes "
+                   "(0: in this process)")
+    p.add_argument("--compare", nargs=2, metavar=("A", "B"), default=None,
+                   help="paired comparison of two result files: FILE[,FILE...][@key=value[+key=value]], one file per "
+                   "training seed, e.g. runs/eval/eval_info.json@mode=lawa runs/eval/eval_info.json@mode=fast")
+    p.add_argument("--bootstrap", type=int, default=10_000, help="with --compare: bootstrap resamples")
+    p.add_argument("--latency", action="store_true", help="Table 5: per-chunk latency of the three modes")
     p.add_argument("--latency-chunks", type=int, default=30, help="timed chunks per mode")
-    p.add_argument("--latency-batch", type=int, default=8, help="with --latency: a second row at this batch size")
+    p.add_argument("--latency-batch", type=int, default=NUM_ENVS,
+                   help="with --latency: a second row at this batch size (default: the evaluation's)")
     p.add_argument("--compile", action="store_true", help="with --latency: also time torch.compile'd denoising steps")
     p.add_argument("--device", default="cpu", help="torch device for --latency (cpu, cuda)")
     p.add_argument("--perturb", default="", help="Table 2: comma-separated perturbations or 'all'")
     p.add_argument("--severity", type=float, default=1.0, help="perturbation severity in [0, 1]")
     p.add_argument("--latent-intervention", default="", choices=["", "gaussian", "shuffle"],
-                   help="Table 5: perturb LAWA's model-visible latent state")
+                   help="Table 3: perturb LAWA's model-visible latent state")
     p.add_argument("--sigma", type=float, default=1.0, help="std of the Gaussian latent intervention")
-    p.add_argument("--imagine", action="store_true", help="decode LAWA's imagined intentions; attention maps")
+    p.add_argument("--imagine", action="store_true", help="Figure 4: attention maps; LAWA's imagined intentions decoded")
     p.add_argument("--tokenizer", action="store_true", help="held-out tokenizer metrics and the action probe")
     p.add_argument("--tokenizer-ckpt", default="", help="tokenizer checkpoint (default <runs>/tokenizer/ckpt.pt)")
     p.add_argument("--data", default="data", help="data root (for --tokenizer)")
@@ -548,6 +863,7 @@ def main(argv=None):
     p.add_argument("--study-budget", default="default", help="with --study: experiments/study.py's --budget")
     p.add_argument("--json", action="store_true", help="print a JSON summary as the last line")
     a = p.parse_args(argv)
+    a.start = time.time()
     if a.study:
         from experiments import study
         return study.main(["--budget", a.study_budget, "--out", a.out or "results", "--data", a.data])
@@ -561,11 +877,19 @@ def main(argv=None):
                 p.error(f"unknown {kind} {x!r}; choose from {', '.join(known)}{also}")
     if a.episodes < 1:
         p.error("--episodes must be >= 1")
+    if a.num_envs < 1:
+        p.error(f"--num-envs must be >= 1, got {a.num_envs}")
+    if a.workers < 0:
+        p.error(f"--workers must be >= 0, got {a.workers}")
     if not 1 <= a.exec_steps <= wam.WAMConfig.horizon:
         p.error(f"--exec-steps must be in [1, {wam.WAMConfig.horizon}], got {a.exec_steps}")
+    first = xarm_env.SPLIT_SEEDS[a.split]
+    a.seed = first if a.seed is None else a.seed
+    others = sorted(v for v in xarm_env.SPLIT_SEEDS.values() if v > first)
+    if not (first <= a.seed and a.seed + a.episodes <= (others[0] if others else float("inf"))):
+        p.error(f"--seed {a.seed} with {a.episodes} episodes leaves the {a.split} range (from {first})")
     out = a.out or os.path.join(a.runs, "eval")
     os.makedirs(out, exist_ok=True)
-    torch.set_num_threads(max(1, torch.get_num_threads()))
     command = next((fn for flag, fn in COMMANDS if getattr(a, flag)), table1)
     try:
         res = command(a, out)

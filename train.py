@@ -248,8 +248,10 @@ class Trainer:
         self.ddp = (torch.nn.parallel.DistributedDataParallel(model, find_unused_parameters=True)
                     if self.world > 1 else model)
         self.lr = stage_lr(cfg)
+        # foreach: the multi-tensor update (the single-tensor loop's results, bit for bit,
+        # in a few kernel launches instead of a dozen per parameter; not the default on CPU)
         self.opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=self.lr,
-                                     weight_decay=0.01)
+                                     weight_decay=0.01, foreach=True)
         self.ema = ema
         self.step = 0
         self.interrupted = False
@@ -343,10 +345,15 @@ class EMA:
 
     @torch.no_grad()
     def update(self, model):
-        for k, v in model.state_dict().items():
-            if k in self.params:
-                self.shadow[k].mul_(self.decay).add_(v.detach(), alpha=1 - self.decay)
-            else:
+        # One fused multi-tensor call each for the parameters: the same arithmetic per
+        # element as a loop of mul_ / add_, without a few hundred small kernel launches.
+        state = model.state_dict()
+        keys = [k for k in state if k in self.params]
+        shadow = [self.shadow[k] for k in keys]
+        torch._foreach_mul_(shadow, self.decay)
+        torch._foreach_add_(shadow, [state[k].detach() for k in keys], alpha=1 - self.decay)
+        for k, v in state.items():
+            if k not in self.params:
                 self.shadow[k].copy_(v)
 
     def state_dict(self):

@@ -447,7 +447,9 @@ class WorldActionModel(nn.Module):
     def sample(self, images, words, state, use_cache=True, latent_hook=None, generator=None,
                need_weights=False, steps=None):
         """Euler-integrate the branches this mode denoises at inference from tau = 1
-        to 0. latent_hook(y) perturbs the model-visible latent state (Table 5).
+        to 0. latent_hook(y) perturbs the model-visible latent state (Table 3).
+        generator: one torch.Generator for the batch, or a list of one per row, so that
+        a row's noise does not depend on which other rows share its batch.
         Returns {branch: clean sample}, plus last-step attention if asked."""
         cfg = self.cfg
         steps = steps or cfg.denoise_steps
@@ -457,7 +459,7 @@ class WorldActionModel(nn.Module):
                   "latent": (B, cfg.video_frames * cfg.latent_tokens, cfg.code_dim),
                   "action": (B, cfg.horizon, cfg.action_dim)}
         branches = INFER_BRANCHES[cfg.mode]
-        y = {b: torch.randn(shapes[b], generator=generator, device=dev) for b in branches}
+        y = {b: gaussian(shapes[b], generator, dev) for b in branches}
         if cfg.action_regression:  # one step from the blank input gives the regressed chunk
             y["action"], steps = torch.zeros(shapes["action"], device=dev), 1
         weights = None
@@ -517,18 +519,35 @@ class WorldActionModel(nn.Module):
         return (actions, out) if return_all else actions
 
 
+def gaussian(shape, generator=None, device="cpu"):
+    """Standard normal noise of `shape`; with a list of generators, row i is drawn from
+    generator i (the same values a batch of one would draw from it)."""
+    if isinstance(generator, (list, tuple)):
+        if len(generator) != shape[0]:
+            raise ValueError(f"{len(generator)} generators for a batch of {shape[0]}")
+        return torch.stack([torch.randn(shape[1:], generator=g, device=device) for g in generator])
+    return torch.randn(shape, generator=generator, device=device)
+
+
 def gaussian_latent_hook(sigma, generator=None):
-    """Table 5, 'Gaussian': isotropic noise of std sigma on the model-visible latent state."""
-    return lambda y: y + sigma * torch.randn(y.shape, generator=generator, device=y.device)
+    """Table 3, 'Gaussian': isotropic noise of std sigma on the model-visible latent
+    state (in the normalised units the latent expert denoises: unit std per channel)."""
+    return lambda y: y + sigma * gaussian(y.shape, generator, y.device)
 
 
 def shuffle_latent_hook(cfg, generator=None):
-    """Table 5, 'Temporal shuffle': permute the order of the latent transitions."""
+    """Table 3, 'Temporal shuffle': permute the order of the latent transitions, a
+    permutation per row (from its own generator, given a list) at every call."""
+    def permutation(g):
+        perm = torch.randperm(cfg.video_frames, generator=g)
+        return perm.roll(1) if torch.equal(perm, torch.arange(cfg.video_frames)) else perm  # never the identity
+
     def hook(y):
         B = y.shape[0]
         y = y.view(B, cfg.video_frames, cfg.latent_tokens, -1)
-        perm = torch.randperm(cfg.video_frames, generator=generator)
-        if torch.equal(perm, torch.arange(cfg.video_frames)):
-            perm = perm.roll(1)  # never the identity
-        return y[:, perm].reshape(B, cfg.video_frames * cfg.latent_tokens, -1)
+        if isinstance(generator, (list, tuple)):
+            y = torch.stack([row[permutation(g)] for row, g in zip(y, generator)])
+        else:
+            y = y[:, permutation(generator)]
+        return y.reshape(B, cfg.video_frames * cfg.latent_tokens, -1)
     return hook

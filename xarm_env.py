@@ -74,7 +74,12 @@ FUMBLE = 0.3  # probability that a demo of FUMBLE_TASKS starts with a missed fir
 # tried again since the handle stands 6 cm off).
 FUMBLE_TASKS = ("pick_place", "stack", "insert")
 BENCHMARK_VERSION = 3  # written into info.json; bumped whenever a scene or expert change makes old demos wrong
-EVAL_SEED_OFFSET = 1_000_000  # demos use seeds from 0, evaluation from here: never the same layout
+# Three disjoint seed ranges (a seed fixes a layout): demos from 0; validation from
+# EVAL_SEED_OFFSET, where every choice (defaults, calibration, schedules) is made; test
+# from TEST_SEED_OFFSET, which only the final tables read.
+EVAL_SEED_OFFSET = 1_000_000
+TEST_SEED_OFFSET = 3_000_000
+SPLIT_SEEDS = {"val": EVAL_SEED_OFFSET, "test": TEST_SEED_OFFSET}
 PICK_PLACE_BLOCKS = 2  # the named block and one distractor, colours drawn from COLORS
 COLORS = {"red": (0.85, 0.15, 0.12), "green": (0.15, 0.7, 0.2),
           "blue": (0.15, 0.3, 0.85), "yellow": (0.9, 0.8, 0.1)}
@@ -425,7 +430,7 @@ class XArmEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}
 
     def __init__(self, task="pick_place", image_size=IMAGE_SIZE, render_mode=None,
-                 perturbation="none", severity=1.0, max_steps=None):
+                 perturbation="none", severity=1.0, max_steps=None, masks=True):
         if task not in TASKS:
             raise ValueError(f"unknown task {task!r}; choose from {', '.join(TASKS)}")
         if perturbation not in ("none",) + PERTURBATIONS:
@@ -433,6 +438,8 @@ class XArmEnv(gym.Env):
         if not 0.0 <= severity <= 1.0:
             raise ValueError(f"perturbation severity must be in [0, 1], got {severity}")
         self.task, self.image_size, self.render_mode = task, image_size, render_mode
+        self.masks = masks  # render info["masks"] (a second, segmentation pass per camera); rollouts need none
+        self.render_seconds = 0.0  # wall time spent rendering observations, for evaluate.py's time budget
         self.perturbation = Perturbation(perturbation, severity)
         self.max_steps = max_steps or MAX_STEPS[task]
         self.model = mujoco.MjModel.from_xml_string(build_xml(task))
@@ -640,12 +647,14 @@ class XArmEnv(gym.Env):
         return np.concatenate([self.tcp_pos, [self.tcp_yaw, self.gripper_opening], self.data.qpos[self._arm_qadr],
                                self.target_pos, [self.target_yaw, self.gripper_command]]).astype(np.float32)
 
-    def _render_camera(self, cam):
+    def _render_camera(self, cam, masks=True):
         if self._renderer is None:
             self._renderer = mujoco.Renderer(self.model, self.image_size, self.image_size)
         r = self._renderer
         r.update_scene(self.data, camera=self._cam_ids[cam])
         rgb = r.render().copy()
+        if not masks:
+            return rgb, None
         r.enable_segmentation_rendering()
         seg = r.render()
         r.disable_segmentation_rendering()
@@ -653,10 +662,14 @@ class XArmEnv(gym.Env):
         return rgb, mask
 
     def _observe(self):
+        t0 = time.perf_counter()
         obs, self._masks = {}, {}
         for cam in CAMERAS:
-            rgb, mask = self._render_camera(cam)
-            obs[cam], self._masks[cam] = self.perturbation.image(rgb, self._noise_rng), mask
+            rgb, mask = self._render_camera(cam, self.masks)
+            obs[cam] = self.perturbation.image(rgb, self._noise_rng)
+            if mask is not None:
+                self._masks[cam] = mask
+        self.render_seconds += time.perf_counter() - t0
         obs["state"] = self.state()
         obs["instruction"] = self.instruction
         return obs

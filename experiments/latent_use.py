@@ -1,9 +1,9 @@
 """Does LAWA's action expert use its latent intention? An open-loop diagnostic beside
-Table 5 (Experiments, "Inference-time latent-action perturbation").
+Table 3 (Experiments, "Inference-time latent-action perturbation").
 
   python experiments/latent_use.py --runs runs          # 25 s (LAWA alone) to 40 s (all three modes), faster 2-core machine
 
-Table 5 perturbs the latents during whole rollouts, where a success rate hides how
+Table 3 perturbs the latents during whole rollouts, where a success rate hides how
 much the actions moved. Here the expert replays held-out layouts (seeds from
 EVAL_SEED_OFFSET + 7000, with the demos' action noise), and each policy's first
 chunk at every third step is compared with the expert's next H actions (mean squared

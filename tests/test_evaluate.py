@@ -42,7 +42,7 @@ def test_latency_harness_measures_what_it_says(monkeypatch):
 
 
 def test_latency_compiled_row_leaves_the_models_eager(monkeypatch):
-    """Table 6 loads each policy once for all its rows; a compiled row must not leak its
+    """Table 5 loads each policy once for all its rows; a compiled row must not leak its
     compiled denoising step into the rows timed after it."""
     models, source = evaluate.latency_models("/nonexistent")
     assert set(source) == set(wam.MODES) and set(source.values()) == {"random init"}
@@ -86,7 +86,10 @@ def test_latency_option():
     res = _last_json(p)
     assert set(res) == {"b1", "b2"}
     keys = {f"{m}_{u}" for m in ("fast", "joint", "lawa") for u in ("ms", "gflop", "obs_ms", "step_ms", "step_ops")}
-    assert set(res["b1"]) == keys | {"lawa_joint", "lawa_fast"}
+    assert set(res["b1"]) == keys | {"lawa_joint", "lawa_fast"} | {f"{m}_ms_per_env" for m in ("fast", "joint", "lawa")}
+    for m in ("fast", "joint", "lawa"):  # a chunk for two environments, per environment
+        assert res["b2"][f"{m}_ms_per_env"] == pytest.approx(res["b2"][f"{m}_ms"] / 2)
+        assert res["b1"][f"{m}_ms_per_env"] == res["b1"][f"{m}_ms"]
     assert all(res["b1"][k] > 0 for k in keys - {f"{m}_step_ms" for m in ("fast", "joint", "lawa")})
     # Operators per denoising step: two experts per layer (joint, lawa) launch more than one (fast).
     assert res["b1"]["fast_step_ops"] < res["b1"]["lawa_step_ops"] and res["b1"]["fast_step_ops"] < res["b1"]["joint_step_ops"]

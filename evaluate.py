@@ -33,7 +33,7 @@ import wam
 import xarm_env
 
 DEFAULT_EPISODES = 20  # per mode and task
-NUM_ENVS = 16          # episodes side by side (--num-envs)
+NUM_ENVS = 50          # episodes side by side (--num-envs): the fastest of 8, 16, 25, 50 here
 EXEC_STEPS = 2         # actions executed per predicted chunk of 8 (receding horizon; at 4 one LAWA's insert fell 66% -> 36%)
 
 

@@ -34,6 +34,7 @@ import xarm_env
 
 DEFAULT_EPISODES = 20  # per mode and task
 NUM_ENVS = 50          # episodes side by side (--num-envs): the fastest of 8, 16, 25, 50 here
+WORKERS = 2            # processes stepping the environments (--workers): 2 beat 0 and 4 here (2 cores)
 EXEC_STEPS = 2         # actions executed per predicted chunk of 8 (receding horizon; at 4 one LAWA's insert fell 66% -> 36%)
 
 
@@ -176,9 +177,13 @@ def compare(spec_a, spec_b, n_boot=10_000):
 ROW_BLOCK = 4
 
 
-def _env_command(env, cmd):
-    """("reset", seed) or ("step", action) on one env -> what the rollout loop reads."""
-    kind, arg = cmd
+def _env_command(envs, options, slot, cmd):
+    """(task, "reset", seed) or (task, "step", action) for the env of (slot, task), made on
+    first use and kept in `envs` -> what the rollout loop reads."""
+    task, kind, arg = cmd
+    if (slot, task) not in envs:
+        envs[slot, task] = xarm_env.make_env(task, masks=False, **options)
+    env = envs[slot, task]
     if kind == "reset":
         obs, _ = env.reset(seed=arg)
         success, unstable, truncated = False, False, False
@@ -189,55 +194,75 @@ def _env_command(env, cmd):
             "grasp": env.grasp_target(), "render_s": env.render_seconds}
 
 
-def _env_worker(conn, task, options, slots):
-    """A worker process: the envs of `slots`, answering lists of (slot, command)."""
-    import os as _os
-    _os.environ.setdefault("MUJOCO_GL", "egl")
+def _release(envs, task):
+    for key in [k for k in envs if k[1] == task]:
+        envs.pop(key).close()
+
+
+def _env_worker(conn, options):
+    """A worker process: answers lists of (slot, command) for its envs; ("release", task)
+    closes that task's envs; None ends it."""
     torch.set_num_threads(1)
-    envs = {i: xarm_env.make_env(task, masks=False, **options) for i in slots}
+    envs = {}
     try:
         while (msg := conn.recv()) is not None:
-            conn.send([(i, _env_command(envs[i], c)) for i, c in msg])
+            if msg[0] == "release":
+                _release(envs, msg[1])
+            else:
+                conn.send([(i, _env_command(envs, options, i, c)) for i, c in msg])
     finally:
         for e in envs.values():
             e.close()
 
 
 class EnvPool:
-    """`n` environments of one task, stepped in this process (workers = 0) or in
-    `workers` processes (each owns every workers-th slot). run({slot: command})
-    returns {slot: result}; results do not depend on where an env lives."""
+    """Environments by slot (one per slot and task, made on first use), stepped in this
+    process (workers = 0) or in `workers` processes, slot i in process i % workers.
+    run({slot: (task, kind, arg)}) returns {slot: result}; a result does not depend on
+    where its env lives. One pool serves every task and mode of an evaluation."""
 
-    def __init__(self, task, n, workers=0, **options):
-        self.workers, self.conns, self.procs, self.envs = workers, [], [], {}
+    def __init__(self, workers=0, **options):
+        self.workers, self.options, self.conns, self.procs, self.envs = workers, options, [], [], {}
         if workers:
             import multiprocessing as mp
             ctx = mp.get_context("spawn")  # a fresh process: no inherited GL context
-            for w in range(workers):
+            for _ in range(workers):
                 a, b = ctx.Pipe()
-                p = ctx.Process(target=_env_worker, args=(b, task, options, list(range(w, n, workers))), daemon=True)
+                p = ctx.Process(target=_env_worker, args=(b, options), daemon=True)
                 p.start()
                 self.conns.append(a)
                 self.procs.append(p)
-        else:
-            self.envs = {i: xarm_env.make_env(task, masks=False, **options) for i in range(n)}
 
     def run(self, cmds):
         if not self.workers:
-            return {i: _env_command(self.envs[i], c) for i, c in cmds.items()}
+            return {i: _env_command(self.envs, self.options, i, c) for i, c in cmds.items()}
         parts = [[(i, c) for i, c in cmds.items() if i % self.workers == w] for w in range(self.workers)]
         for conn, part in zip(self.conns, parts):
             if part:
                 conn.send(part)
         return {i: r for conn, part in zip(self.conns, parts) if part for i, r in conn.recv()}
 
+    def release(self, task):
+        """Close a task's envs (each holds a renderer) once its episodes are done."""
+        _release(self.envs, task)
+        for conn in self.conns:
+            conn.send(("release", task))
+
     def close(self):
         for e in self.envs.values():
             e.close()
+        self.envs = {}
         for conn in self.conns:
             conn.send(None)
         for p in self.procs:
             p.join(timeout=10)
+        self.conns, self.procs = [], []
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
 
 
 def policy_chunks(model, observations, generators, latent_hook=None):
@@ -297,26 +322,28 @@ class Episode:
 
 
 def rollouts(model, task, seeds, perturbation="none", severity=1.0, latent_hook=None, record=(),
-             exec_steps=EXEC_STEPS, num_envs=None, workers=0, timing=None, on_done=None):
+             exec_steps=EXEC_STEPS, num_envs=None, workers=0, timing=None, on_done=None, pool=None):
     """Closed-loop episodes of one task from `seeds`, `num_envs` at a time. All live
     episodes share one policy call per chunk; an ended episode's slot takes the next
     seed at the next chunk boundary. Each episode's outcome depends only on its seed
     (its layout, and its policy noise from a generator seeded by it), not on N or on
     `workers`. latent_hook: generators -> hook (Table 3). record: seeds to keep frames
-    of. timing: a dict that collects policy / env / render seconds. Returns results
-    in the order of `seeds`."""
+    of. timing: a dict that collects policy / env / render seconds. pool: an EnvPool
+    of this perturbation to reuse (else one is made and closed). Returns results in
+    the order of `seeds`."""
     seeds, n = list(seeds), max(1, min(num_envs or NUM_ENVS, len(seeds)))
-    pool = EnvPool(task, n, workers, perturbation=perturbation, severity=severity)
+    own = pool is None
+    pool = EnvPool(workers, perturbation=perturbation, severity=severity) if own else pool
     slots, pending, results = [None] * n, list(seeds), {}
     clock = timing if timing is not None else {}
     render0 = {}
     try:
         while pending or any(slots):
             # Chunk boundary: every live episode has executed its chunk; free slots refill.
-            free = {i: ("reset", pending.pop(0)) for i in range(n) if slots[i] is None and pending}
+            free = {i: (task, "reset", pending.pop(0)) for i in range(n) if slots[i] is None and pending}
             t0 = time.perf_counter()
             for i, r in pool.run(free).items():
-                slots[i] = Episode(task, free[i][1], r, free[i][1] in record)
+                slots[i] = Episode(task, free[i][2], r, free[i][2] in record)
                 clock["render_s"] = clock.get("render_s", 0.0) + r["render_s"] - render0.get(i, 0.0)
                 render0[i] = r["render_s"]
             t1 = time.perf_counter()
@@ -326,7 +353,7 @@ def rollouts(model, task, seeds, perturbation="none", severity=1.0, latent_hook=
             for i, chunk in zip(live, chunks):
                 slots[i].queue = list(chunk[:exec_steps])
             for _ in range(exec_steps):
-                step = {i: ("step", slots[i].next_action()) for i in live if slots[i] is not None}
+                step = {i: (task, "step", slots[i].next_action()) for i in live if slots[i] is not None}
                 for i, r in pool.run(step).items():
                     clock["render_s"] = clock.get("render_s", 0.0) + r["render_s"] - render0[i]
                     render0[i] = r["render_s"]
@@ -341,7 +368,7 @@ def rollouts(model, task, seeds, perturbation="none", severity=1.0, latent_hook=
             clock["policy_calls"] = clock.get("policy_calls", 0) + 1
             clock["policy_rows"] = clock.get("policy_rows", 0) + len(live)
     finally:
-        pool.close()
+        pool.close() if own else pool.release(task)
     return [results[s] for s in seeds]
 
 
@@ -412,7 +439,7 @@ def find_policies(runs, modes):
 
 
 def evaluate_success(models, tasks, episodes, seed0, perturbation="none", severity=1.0, latent_hook=None,
-                     videos_dir=None, videos_per=1, desc="eval", exec_steps=EXEC_STEPS, num_envs=None, workers=0,
+                     videos_dir=None, videos_per=1, desc="eval", exec_steps=EXEC_STEPS, num_envs=None, workers=WORKERS,
                      timing=None):
     """Every (mode, task, episode), episodes of a task `num_envs` at a time. Returns
     per-episode records, in (mode, task, seed) order."""
@@ -426,24 +453,32 @@ def evaluate_success(models, tasks, episodes, seed0, perturbation="none", severi
         bar.update(1)
         bar.set_postfix(success=f"{wins[0] / wins[1]:.2f}")
 
-    for mode, model in models.items():
-        hook = latent_hook if mode == "lawa" else None
-        for task in tasks:
-            seeds = [seed0 + i for i in range(episodes)]
-            recorded = seeds[:videos_per] if videos_dir is not None else []
-            results = rollouts(model, task, seeds, perturbation, severity, hook, recorded, exec_steps, num_envs,
-                               workers, timing, done)
-            for seed, r in zip(seeds, results):
-                if seed in recorded:
-                    os.makedirs(videos_dir, exist_ok=True)
-                    tag = "" if perturbation == "none" else f"_{perturbation}"
-                    name = os.path.join(videos_dir, f"{mode}_{task}{tag}_seed{seed}")
-                    write_video(name + ".mp4", r["frames"])
-                    write_stills(name + ".png", r["frames"])
-                records.append({"mode": mode, "task": task, "seed": seed, "success": bool(r["success"]),
-                                "steps": r["steps"], "unstable": r["unstable"], "perturbation": perturbation,
-                                "close_xy_mm": r["close_xy_mm"], "moved_mm": r["moved_mm"]})
+    with EnvPool(workers, perturbation=perturbation, severity=severity) as pool:
+        for mode, model in models.items():
+            hook = latent_hook if mode == "lawa" else None
+            for task in tasks:
+                seeds = [seed0 + i for i in range(episodes)]
+                recorded = seeds[:videos_per] if videos_dir is not None else []
+                results = rollouts(model, task, seeds, perturbation, severity, hook, recorded, exec_steps, num_envs,
+                                   timing=timing, on_done=done, pool=pool)
+                records += _records(mode, task, seeds, results, recorded, videos_dir, perturbation)
     bar.close()
+    return records
+
+
+def _records(mode, task, seeds, results, recorded, videos_dir, perturbation):
+    """rollouts' results as eval_info.json records; the recorded episodes' videos and stills written."""
+    records = []
+    for seed, r in zip(seeds, results):
+        if seed in recorded:
+            os.makedirs(videos_dir, exist_ok=True)
+            tag = "" if perturbation == "none" else f"_{perturbation}"
+            name = os.path.join(videos_dir, f"{mode}_{task}{tag}_seed{seed}")
+            write_video(name + ".mp4", r["frames"])
+            write_stills(name + ".png", r["frames"])
+        records.append({"mode": mode, "task": task, "seed": seed, "success": bool(r["success"]),
+                        "steps": r["steps"], "unstable": r["unstable"], "perturbation": perturbation,
+                        "close_xy_mm": r["close_xy_mm"], "moved_mm": r["moved_mm"]})
     return records
 
 
@@ -833,7 +868,7 @@ def main(argv=None):
     p.add_argument("--seed", type=int, default=None, help="first episode seed (default: the split's first)")
     p.add_argument("--num-envs", type=int, default=NUM_ENVS, help="episodes run side by side, one batched policy "
                    "call per chunk (outcomes do not depend on it)")
-    p.add_argument("--workers", type=int, default=0, help="step the environments in this many worker processes "
+    p.add_argument("--workers", type=int, default=WORKERS, help="step the environments in this many worker processes "
                    "(0: in this process)")
     p.add_argument("--compare", nargs=2, metavar=("A", "B"), default=None,
                    help="paired comparison of two result files: FILE[,FILE...][@key=value[+key=value]], one file per "

@@ -305,12 +305,6 @@ class MaskDecoder(nn.Module):
         return logits, iou
 
 
-def patchify(x, p):  # (B, C, H, W) -> (B, N, p*p*C)
-    B, C, H, W = x.shape
-    x = x.view(B, C, H // p, p, W // p, p).permute(0, 2, 4, 3, 5, 1)
-    return x.reshape(B, (H // p) * (W // p), p * p * C)
-
-
 def unpatchify(x, p, C):  # (B, N, p*p*C) -> (B, C, H, W)
     B, N, _ = x.shape
     g = int(math.isqrt(N))

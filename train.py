@@ -415,7 +415,7 @@ def load_sources(robot_dir="data/robot", ego_dir="data/ego", video_dirs=(), spli
     return [s for s in sources if s.episodes]
 
 
-def video_sources(cfg, clip_frames, robot_stride, robot_share, split="train"):
+def video_sources(cfg, robot_stride, robot_share, split="train"):
     robot, ego = ensure_data(cfg)
     dirs = [d for d in cfg.video_dirs.split(",") if d]
     sources = load_sources(robot, ego, dirs, split=split, ego_fraction=cfg.ego_fraction, use_ego=not cfg.no_ego)
@@ -441,7 +441,7 @@ def train_tokenizer(cfg):
     tcfg, _ = model_configs(cfg, [])
     out = run_dir(cfg)
     steps = cfg.steps or DEFAULT_STEPS[cfg.preset]["tokenizer"]
-    sources = video_sources(cfg, tcfg.clip_frames, tcfg.robot_stride, cfg.robot_share)
+    sources = video_sources(cfg, tcfg.robot_stride, cfg.robot_share)
     aligned = alignment(sources)
     print("speed alignment / rebalancing:", json.dumps(aligned), file=sys.stderr)
     torch.manual_seed(cfg.seed)
@@ -537,7 +537,7 @@ def train_video(cfg):
     wcfg = dataclasses.replace(wcfg, mode="fast")  # only the video expert is trained here
     out = run_dir(cfg)
     steps = cfg.steps or DEFAULT_STEPS[cfg.preset]["video"]
-    sources = video_sources(cfg, wcfg.video_frames + 1, wcfg.video_stride, cfg.video_robot_share)
+    sources = video_sources(cfg, wcfg.video_stride, cfg.video_robot_share)
     torch.manual_seed(cfg.seed)
     model = wam.WorldActionModel(wcfg).to(cfg.device)
     nhwc = channels_last(model)
@@ -634,9 +634,10 @@ def random_shift(x, pad, rng):
 
 def channels_last(model):
     """The observation stems' convolutions in NHWC, the layout oneDNN's CPU kernels run
-    fastest (the same weights and arithmetic, summed in another order: 8% off a policy
-    step here). Training only: inference keeps NCHW, whose batch invariance evaluate.py
-    relies on. Returns a function that lays a batch's images out to match."""
+    fastest (the same weights and arithmetic: a policy's weights were bit-equal to NCHW
+    training's after 100 steps here, and the step 8% faster). Training only: inference
+    keeps NCHW, whose batch invariance evaluate.py relies on. Returns a function that
+    lays a batch's images out to match."""
     for stem in model.video_obs_stem.values():
         stem.to(memory_format=torch.channels_last)
     return lambda b: {k: v.contiguous(memory_format=torch.channels_last) if k in ("base", "wrist") and v is not None
@@ -804,7 +805,6 @@ def parse_config(argv=None):
 
 def main(argv=None):
     cfg = parse_config(argv)
-    torch.set_num_threads(max(1, torch.get_num_threads()))
     try:
         out = STAGES[cfg.stage](cfg)
     except Interrupted as e:

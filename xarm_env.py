@@ -1144,7 +1144,7 @@ def build_ego_xml(rng):
     table_rgb1, table_rgb2 = rng.uniform(0.2, 0.95, 3), rng.uniform(0.2, 0.95, 3)
     return f"""
 <mujoco model="ego">
-  <option timestep="0.002" gravity="0 0 -9.81"/>
+  <option timestep="{PHYSICS_DT}" gravity="0 0 -9.81"/>
   <visual><quality shadowsize="0" offsamples="0"/><global offwidth="256" offheight="256"/>
     <headlight ambient="{rng.uniform(0.25, 0.45):.3f} 0.35 0.35" diffuse="0.4 0.4 0.4"/></visual>
   <asset>
@@ -1226,7 +1226,7 @@ def generate_ego_video(seed, image_size=IMAGE_SIZE):
     phase = rng.uniform(0, 2 * np.pi, 3)
     hand_yaw = rng.uniform(-0.6, 0.6)
     offset, attached = None, False
-    substeps = int(round(1.0 / (EGO_FPS * 0.002)))
+    substeps = int(round(1.0 / (EGO_FPS * PHYSICS_DT)))
     t = 0
     pos = wps[0][0]
     for (p_next, grip, attach) in wps[1:]:

@@ -21,7 +21,6 @@ import sys
 import time
 
 import numpy as np
-import torch
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # the repository root
 import evaluate  # noqa: E402  (after the path: run as python experiments/study.py)
@@ -376,7 +375,6 @@ def main(argv=None):
     p.add_argument("--out", default="results", help="output directory (runs/, cells/, study.md, study.json)")
     p.add_argument("--data", default="data", help="data root (collected there when missing)")
     a = p.parse_args(argv)
-    torch.set_num_threads(max(1, torch.get_num_threads()))
     try:
         return study(a.out, a.budget, a.data)
     except (FileNotFoundError, ValueError, RuntimeError) as e:

@@ -48,17 +48,24 @@ def test_a_rows_chunk_does_not_depend_on_its_batch(mode):
                 assert np.array_equal(chunks[p], ref[j]), (idx, p)
 
 
-def test_reused_env_resets_like_a_fresh_one():
-    env = xarm_env.make_env("pick_place", masks=False)
+def test_reused_env_without_masks_steps_like_a_fresh_one():
+    """The pool reuses an env across episodes and renders no masks: neither may change
+    what the policy sees."""
+    env = xarm_env.make_env("pick_place", masks=False, perturbation="noise")
     env.reset(seed=5)
     for _ in range(3):
         env.step(np.array([0.5, -0.3, -0.2, 0.1, 1.0]))
-    a, _ = env.reset(seed=xarm_env.EVAL_SEED_OFFSET + 3)
-    fresh = xarm_env.make_env("pick_place")
-    b, _ = fresh.reset(seed=xarm_env.EVAL_SEED_OFFSET + 3)
-    for k in ("base", "wrist", "state"):
-        assert np.array_equal(a[k], b[k]), k
-    assert a["instruction"] == b["instruction"]
+    fresh = xarm_env.make_env("pick_place", perturbation="noise")
+    pairs = [(env.reset(seed=xarm_env.EVAL_SEED_OFFSET + 3)[0], fresh.reset(seed=xarm_env.EVAL_SEED_OFFSET + 3)[0])]
+    for _ in range(3):
+        a = np.array([0.3, 0.4, -0.5, -0.2, 0.5])
+        pairs.append((env.step(a)[0], fresh.step(a)[0]))
+    for a, b in pairs:
+        for k in ("base", "wrist", "state"):
+            assert np.array_equal(a[k], b[k]), k
+        assert a["instruction"] == b["instruction"]
+    assert env.step(np.zeros(5))[4]["masks"] == {} and set(fresh.step(np.zeros(5))[4]["masks"]) == {"base", "wrist"}
+    assert env.render_seconds > 0
     env.close(), fresh.close()
 
 

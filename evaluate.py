@@ -368,7 +368,10 @@ def rollouts(model, task, seeds, perturbation="none", severity=1.0, latent_hook=
             clock["policy_calls"] = clock.get("policy_calls", 0) + 1
             clock["policy_rows"] = clock.get("policy_rows", 0) + len(live)
     finally:
-        pool.close() if own else pool.release(task)
+        if own:
+            pool.close()
+        else:
+            pool.release(task)
     return [results[s] for s in seeds]
 
 

@@ -336,7 +336,12 @@ def rollouts(model, task, seeds, perturbation="none", severity=1.0, latent_hook=
     pool = EnvPool(workers, perturbation=perturbation, severity=severity) if own else pool
     slots, pending, results = [None] * n, list(seeds), {}
     clock = timing if timing is not None else {}
-    render0 = {}
+    render0 = {}  # each slot's env's render_seconds at its last result: the clock adds the difference
+
+    def count_render(i, r):
+        clock["render_s"] = clock.get("render_s", 0.0) + r["render_s"] - render0.get(i, 0.0)
+        render0[i] = r["render_s"]
+
     try:
         while pending or any(slots):
             # Chunk boundary: every live episode has executed its chunk; free slots refill.
@@ -344,8 +349,7 @@ def rollouts(model, task, seeds, perturbation="none", severity=1.0, latent_hook=
             t0 = time.perf_counter()
             for i, r in pool.run(free).items():
                 slots[i] = Episode(task, free[i][2], r, free[i][2] in record)
-                clock["render_s"] = clock.get("render_s", 0.0) + r["render_s"] - render0.get(i, 0.0)
-                render0[i] = r["render_s"]
+                count_render(i, r)
             t1 = time.perf_counter()
             live = [i for i in range(n) if slots[i] is not None]
             chunks = policy_chunks(model, [slots[i].obs for i in live], [slots[i].generator for i in live], latent_hook)
@@ -355,8 +359,7 @@ def rollouts(model, task, seeds, perturbation="none", severity=1.0, latent_hook=
             for _ in range(exec_steps):
                 step = {i: (task, "step", slots[i].next_action()) for i in live if slots[i] is not None}
                 for i, r in pool.run(step).items():
-                    clock["render_s"] = clock.get("render_s", 0.0) + r["render_s"] - render0[i]
-                    render0[i] = r["render_s"]
+                    count_render(i, r)
                     if slots[i].observe(r):
                         results[slots[i].seed] = slots[i].result()
                         if on_done is not None:
@@ -833,8 +836,7 @@ def compare_table(a, out):
 
 
 def rollout_args(a):
-    """The closed loop's settings from the command line, and a clock for eval_info.json."""
-    a.timing = getattr(a, "timing", {})
+    """The closed loop's settings from the command line, and main's clock for eval_info.json."""
     return {"exec_steps": a.exec_steps, "num_envs": a.num_envs, "workers": a.workers, "timing": a.timing}
 
 
@@ -901,7 +903,7 @@ def main(argv=None):
     p.add_argument("--study-budget", default="default", help="with --study: experiments/study.py's --budget")
     p.add_argument("--json", action="store_true", help="print a JSON summary as the last line")
     a = p.parse_args(argv)
-    a.start = time.time()
+    a.start, a.timing = time.time(), {}  # wall clock and its split, for eval_info.json
     if a.study:
         from experiments import study
         return study.main(["--budget", a.study_budget, "--out", a.out or "results", "--data", a.data])

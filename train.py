@@ -635,8 +635,8 @@ def random_shift(x, pad, rng):
 def channels_last(model):
     """The observation stems' convolutions in NHWC, the layout oneDNN's CPU kernels prefer
     (the same weights and arithmetic: a policy's weights were bit-equal to NCHW training's
-    after 100 steps here; the stems alone 370 -> 343 ms a step, inside the machine's
-    drift end to end). Training only: inference keeps NCHW, whose batch invariance
+    after 100 steps here; a policy step in isolation 370 -> 343 ms, inside the machine's
+    drift in a whole run). Training only: inference keeps NCHW, whose batch invariance
     evaluate.py relies on. Returns a function that lays a batch's images out to match."""
     for stem in model.video_obs_stem.values():
         stem.to(memory_format=torch.channels_last)

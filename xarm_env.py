@@ -438,7 +438,7 @@ class XArmEnv(gym.Env):
         if not 0.0 <= severity <= 1.0:
             raise ValueError(f"perturbation severity must be in [0, 1], got {severity}")
         self.task, self.image_size, self.render_mode = task, image_size, render_mode
-        self.masks = masks  # render info["masks"] (a second, segmentation pass per camera); rollouts need none
+        self.render_masks = masks  # render info["masks"] (a second, segmentation pass per camera); rollouts need none
         self.render_seconds = 0.0  # wall time spent rendering observations, for evaluate.py's time budget
         self.perturbation = Perturbation(perturbation, severity)
         self.max_steps = max_steps or MAX_STEPS[task]
@@ -665,7 +665,7 @@ class XArmEnv(gym.Env):
         t0 = time.perf_counter()
         obs, self._masks = {}, {}
         for cam in CAMERAS:
-            rgb, mask = self._render_camera(cam, self.masks)
+            rgb, mask = self._render_camera(cam, self.render_masks)
             obs[cam] = self.perturbation.image(rgb, self._noise_rng)
             if mask is not None:
                 self._masks[cam] = mask

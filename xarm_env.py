@@ -7,8 +7,10 @@ What is here, top to bottom:
     geoms on the real robot's kinematic chain, joint limits and servo gains;
     `forward_kinematics(q)` is the same chain in numpy;
   * the four tasks, mirroring the paper's real-world set (Gear/Battery ->
-    `insert`, Block/Laboratory -> `stack`, RoboCasa's drawers -> `drawer`,
-    language-grounded pick-and-place -> `pick_place`);
+    `insert`, the long-horizon Block/Laboratory -> `tower`, a three-block tower
+    built in a named order, RoboCasa's drawers -> `drawer`, language-grounded
+    pick-and-place -> `pick_place`); every success check rejects near misses
+    (tests/test_env.py places them through the free joints and settles them);
   * `XArmEnv`, a gymnasium env (10 Hz delta end-effector control solved by
     damped-least-squares IK; base + wrist cameras; manipulator masks from the
     segmentation renderer, the simulator's stand-in for SAM 2);
@@ -66,14 +68,14 @@ JOINT_RANGES = np.array([
     [-6.28319, 6.28319], [-2.059, 2.0944], [-6.28319, 6.28319], [-0.19198, 3.927],
     [-6.28319, 6.28319], [-1.69297, 3.14159], [-6.28319, 6.28319]])
 
-TASKS = ("pick_place", "stack", "drawer", "insert")
-MAX_STEPS = {"pick_place": 100, "stack": 100, "drawer": 80, "insert": 160}  # 1.9-2.7x the expert's longest unfumbled demo
+TASKS = ("pick_place", "tower", "drawer", "insert")
+MAX_STEPS = {"pick_place": 100, "tower": 160, "drawer": 80, "insert": 160}  # 1.7-2.7x the longest demo (noise and fumbles included)
 FUMBLE = 0.3  # probability that a demo of FUMBLE_TASKS starts with a missed first grasp (Expert._plan_fumble)
 # Tasks whose first grasp can be fumbled. Not the drawer: with its handle 4 cm off the
 # front, a grasp beside it pushed the arm into the cabinet instead of missing (not
 # tried again since the handle stands 6 cm off).
-FUMBLE_TASKS = ("pick_place", "stack", "insert")
-BENCHMARK_VERSION = 3  # written into info.json; bumped whenever a scene or expert change makes old demos wrong
+FUMBLE_TASKS = ("pick_place", "tower", "insert")
+BENCHMARK_VERSION = 4  # written into info.json; bumped whenever a scene or expert change makes old demos wrong
 # Three disjoint seed ranges (a seed fixes a layout): demos from 0; validation from
 # EVAL_SEED_OFFSET, where every choice (defaults, calibration, schedules) is made; test
 # from TEST_SEED_OFFSET, which only the final tables read.
@@ -88,13 +90,13 @@ COLORS = {"red": (0.85, 0.15, 0.12), "green": (0.15, 0.7, 0.2),
 # language perturbation draws from them (zero-shot, as LIBERO-Plus).
 TEMPLATES = {
     "pick_place": ["put the {color} block on the plate"],
-    "stack": ["stack the green block on the red block"],
+    "tower": ["stack the green block on the red block, then the blue block on the green block"],
     "drawer": ["open the drawer"],
     "insert": ["insert the peg into the hole"],
 }
 PARAPHRASES = {
     "pick_place": ["place the {color} cube onto the dish", "move the {color} cube to the dish"],
-    "stack": ["put the green cube on top of the red cube"],
+    "tower": ["build a tower with red at the bottom, green in the middle and blue on top"],
     "drawer": ["pull the drawer out", "slide the drawer open"],
     "insert": ["fit the square peg into the socket", "plug the peg into the slot"],
 }
@@ -163,11 +165,17 @@ def _fmt(v):
 BASE_CAM_POS = np.array([0.62, -0.42, 0.52])
 BASE_CAM_TARGET = np.array([0.46, 0.0, 0.04])
 BASE_CAM_FOVY = 40
-BLOCK_HALF = 0.025  # half the edge of the 5 cm blocks (pick_place, stack)
+BLOCK_HALF = 0.025  # half the edge of the 5 cm blocks (pick_place, tower)
+TOWER = ("red", "green", "blue")  # the tower's blocks, bottom to top: the order its instruction names
 PLATE_TOP = 0.008
 PEG_HALF = 0.025   # half the height of the 5 cm peg (insert): short, so a brush does not tip it
 WALL_HALF = 0.01   # half the height of the insert fixture's walls
 OBJECT_YAW = math.pi / 8  # blocks and the peg start turned by up to +-22.5 deg
+CUBE_LEVER = math.sqrt(2) * BLOCK_HALF  # m a block's corner moves per rad of turn (layout distances)
+CABINET_LEVER = 0.16  # m from the cabinet's centre to its handle (layout distances)
+CABINET_XY = (0.62, 0.0)  # the drawer's cabinet: centre of its region (m),
+CABINET_RANGE = (0.06, 0.15)  # its half-widths in x and y (m),
+CABINET_YAW = math.radians(30)  # and its turn about z: +-30 deg, the opening still toward the robot
 
 
 def _robot_xml():
@@ -245,11 +253,11 @@ def _task_xml(task):
             for i, (c, rgb) in enumerate(COLORS.items()))
         return bodies + (f'<body name="plate" pos="0.5 0 0"><geom name="plate" type="cylinder" '
                          f'size="0.06 {PLATE_TOP / 2}" pos="0 0 {PLATE_TOP / 2}" rgba="0.92 0.92 0.95 1" class="object"/></body>')
-    if task == "stack":
+    if task == "tower":
         return "".join(
             f'<body name="block_{c}" pos="0.4 {0.1 * i - 0.1} {h}"><freejoint/>'
             f'<geom name="block_{c}" {cube} rgba="{_fmt(COLORS[c])} 1"/></body>'
-            for i, c in enumerate(("red", "green")))
+            for i, c in enumerate(TOWER))
     if task == "drawer":
         # Cabinet opening faces -x (the robot); the drawer slides out along -x. The handle
         # stands 6 cm off the drawer's front: at 4 cm, a policy's approach 10-15 mm too far
@@ -532,12 +540,17 @@ class XArmEnv(gym.Env):
             for c, p in zip(chosen, pts[:-1]):
                 set_free(f"block_{c}", p, BLOCK_HALF, rng.uniform(-OBJECT_YAW, OBJECT_YAW))
             m.body_pos[m.body("plate").id][:2] = pts[-1]
-        elif self.task == "stack":
-            for c, p in zip(("red", "green"), sample(2, 0.11)):
+        elif self.task == "tower":
+            for c, p in zip(TOWER, sample(len(TOWER), 0.11)):
                 set_free(f"block_{c}", p, BLOCK_HALF, rng.uniform(-OBJECT_YAW, OBJECT_YAW))
         elif self.task == "drawer":
-            y = shift[1] + rng.uniform(-0.12, 0.12) * spread
-            m.body_pos[m.body("cabinet").id][:2] = (0.62 + rng.uniform(-0.03, 0.03), y)
+            # x and yaw as well as y: without yaw, 200 demos covered the cabinet's 6 x 24 cm
+            # at about 1 cm spacing and a held-out layout was nearly a training one.
+            cab = m.body("cabinet").id
+            x = CABINET_XY[0] + rng.uniform(-CABINET_RANGE[0], CABINET_RANGE[0])
+            y = shift[1] + CABINET_XY[1] + rng.uniform(-CABINET_RANGE[1], CABINET_RANGE[1]) * spread
+            m.body_pos[cab][:2] = (x, y)
+            m.body_quat[cab] = _yaw_quat(rng.uniform(-CABINET_YAW, CABINET_YAW))
         elif self.task == "insert":
             pts = sample(2, 0.14)
             set_free("peg", pts[0], PEG_HALF, rng.uniform(-OBJECT_YAW, OBJECT_YAW))
@@ -701,41 +714,86 @@ class XArmEnv(gym.Env):
                     return True
         return False
 
-    def _resting(self, body):
-        """Still, upright and released: a held or falling object is not placed."""
+    def _resting(self, body, max_tilt=math.radians(18), cube=True):
+        """Still (linear and angular), flat within `max_tilt` and released: a held,
+        falling or tilted object is not placed. A cube is flat on any face; otherwise
+        the body's own z axis must stand vertical."""
         bid = self.model.body(body).id
-        vel = np.zeros(6)
+        vel = np.zeros(6)  # (angular, linear) in the world frame
         mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_BODY, bid, vel, 0)
-        upright = self.data.xmat[bid].reshape(3, 3)[2, 2] > 0.95
-        return np.linalg.norm(vel[3:]) < 0.05 and upright and not self._touching_fingers(body)
+        axes_z = np.abs(self.data.xmat[bid].reshape(3, 3)[2])  # each body axis's vertical component
+        upright = (axes_z.max() if cube else axes_z[2]) > math.cos(max_tilt)
+        still = np.linalg.norm(vel[3:]) < 0.05 and np.linalg.norm(vel[:3]) < 0.5
+        return bool(still and upright and not self._touching_fingers(body))
+
+    def _on(self, upper, lower):
+        """Block `upper` sits on block `lower`: its centre over `lower`'s top face, one block higher."""
+        (u, _), (l, _) = self.body_pose(f"block_{upper}"), self.body_pose(f"block_{lower}")
+        return bool(np.linalg.norm(u[:2] - l[:2]) < BLOCK_HALF and abs(u[2] - l[2] - 2 * BLOCK_HALF) < 0.006)
+
+    def layout_vector(self):
+        """The reset's layout as one vector in metres, for measuring how new a held-out
+        layout is: each object's xy and its turn times a lever arm (a block's or the
+        peg's half-diagonal; the cabinet's 16 cm to its handle), modulo its symmetry.
+        pick_place lists the named block, the distractor, then the plate (colours apart)."""
+        m = self.model
+        cube = lambda b: [*self.body_pose(b)[0][:2], CUBE_LEVER * _wrap(self.body_pose(b)[1], math.pi / 2)]
+        if self.task == "pick_place":
+            others = [c for c in COLORS if c != self.target_color and self.body_pose(f"block_{c}")[0][1] < 1.0]
+            v = cube(f"block_{self.target_color}") + sum((cube(f"block_{c}") for c in others), [])
+            v += list(m.body_pos[m.body("plate").id][:2])
+        elif self.task == "tower":
+            v = sum((cube(f"block_{c}") for c in TOWER), [])
+        elif self.task == "drawer":
+            cab = m.body("cabinet").id
+            v = [*m.body_pos[cab][:2], CABINET_LEVER * _quat_yaw(m.body_quat[cab])]
+        else:
+            v = cube("peg") + list(m.body_pos[m.body("fixture").id][:2])
+        return np.array(v)
+
+    def tower_stage(self):
+        """How many of the tower's placements stand (0, 1 or 2), counted from the bottom:
+        what a policy reads from the images to know which transfer comes next."""
+        if self.body_pose(f"block_{TOWER[0]}")[0][2] > BLOCK_HALF + 0.005:
+            return 0
+        n = 0
+        while n + 1 < len(TOWER) and self._on(TOWER[n + 1], TOWER[n]):
+            n += 1
+        return n
 
     def grasp_target(self):
-        """Where the task's first grasp belongs (privileged; for diagnostics): the
-        named block, the green block, the peg or the drawer handle. (3,) m."""
+        """Where the task's next grasp belongs (privileged; for diagnostics): the
+        named block, the tower's next block, the peg or the drawer handle. (3,) m."""
         if self.task == "drawer":
             return self.data.geom_xpos[self.model.geom("handle").id].copy()
-        body = {"pick_place": f"block_{self.target_color}", "stack": "block_green", "insert": "peg"}[self.task]
+        if self.task == "tower":
+            return self.body_pose(f"block_{TOWER[min(self.tower_stage() + 1, len(TOWER) - 1)]}")[0]
+        body = {"pick_place": f"block_{self.target_color}", "insert": "peg"}[self.task]
         return self.body_pose(body)[0]
 
     def is_success(self):
         if self.task == "pick_place":
+            # Resting on the plate's top: 4 mm of height tolerance, half the plate's thickness,
+            # so a block on the table beside the plate (8 mm lower) never passes.
             b = f"block_{self.target_color}"
             p, _ = self.body_pose(b)
             plate = self.model.body_pos[self.model.body("plate").id]
-            return bool(np.linalg.norm(p[:2] - plate[:2]) < 0.05 and abs(p[2] - PLATE_TOP - BLOCK_HALF) < 0.008
+            return bool(np.linalg.norm(p[:2] - plate[:2]) < 0.05 and abs(p[2] - PLATE_TOP - BLOCK_HALF) < 0.004
                         and self._resting(b))
-        if self.task == "stack":
-            # Green rests on red, its centre over red's top face (half a block: it stays up).
-            (r, _), (g, _) = (self.body_pose(f"block_{c}") for c in ("red", "green"))
-            return bool(r[2] < BLOCK_HALF + 0.01 and np.linalg.norm(g[:2] - r[:2]) < BLOCK_HALF
-                        and abs(g[2] - r[2] - 2 * BLOCK_HALF) < 0.008 and self._resting("block_green"))
+        if self.task == "tower":
+            # Both placements stand, in the named order, and every block rests released.
+            return bool(self.tower_stage() == len(TOWER) - 1 and all(self._resting(f"block_{c}") for c in TOWER))
         if self.task == "drawer":
             return bool(self.data.qpos[self.model.jnt_qposadr[self.model.joint("drawer").id]] > 0.10)
         if self.task == "insert":
-            p, _ = self.body_pose("peg")
+            # In the hole (within 8 mm of its axis, its bottom 8 mm below the walls' top),
+            # upright within 10 deg, faces aligned with the hole's within 15 deg, still and
+            # released. Lying across the fixture, a peg's centre is as low and as central.
+            p, yaw = self.body_pose("peg")
             hole = self.model.body_pos[self.model.body("fixture").id]
-            return bool(np.linalg.norm(p[:2] - hole[:2]) < 0.008 and p[2] - PEG_HALF < 0.012
-                        and not self._touching_fingers("peg"))
+            return bool(np.linalg.norm(p[:2] - hole[:2]) < 0.008 and p[2] - PEG_HALF < 2 * WALL_HALF - 0.008
+                        and abs(_wrap(yaw, math.pi / 2)) < math.radians(15)
+                        and self._resting("peg", max_tilt=math.radians(10), cube=False))
         return False
 
 
@@ -748,7 +806,7 @@ def _is_descendant(m, body, ancestor):
 
 
 def make_env(task, **options):
-    """Build one task's env: make_env("stack", perturbation="camera", severity=0.5)."""
+    """Build one task's env: make_env("tower", perturbation="camera", severity=0.5)."""
     return XArmEnv(task=task, **options)
 
 
@@ -822,23 +880,29 @@ class Expert:
                          e.target_yaw)
         return self._pick(b, w, BLOCK_HALF) + self._place(plate, w)
 
-    def _plan_stack(self):
+    def _plan_tower(self):
+        """Two transfers in the named order: the middle block onto the bottom one, then
+        the top block onto the middle one (each released 4 mm above its support)."""
         e = self.env
         w = 2 * BLOCK_HALF
 
         def on(lower, height):
-            return lambda: (np.r_[e.body_pose(lower)[0][:2], height],
-                            self._grasp_yaw(e.body_pose(lower)[1]))
-        return self._pick("block_green", w, BLOCK_HALF) + self._place(on("block_red", 3 * BLOCK_HALF + 0.004), w)
+            return lambda: (np.r_[e.body_pose(f"block_{lower}")[0][:2], height],
+                            self._grasp_yaw(e.body_pose(f"block_{lower}")[1]))
+        bottom, middle, top = TOWER
+        return (self._pick(f"block_{middle}", w, BLOCK_HALF) + self._place(on(bottom, 3 * BLOCK_HALF + 0.004), w)
+                + self._pick(f"block_{top}", w, BLOCK_HALF) + self._place(on(middle, 5 * BLOCK_HALF + 0.004), w))
 
     def _plan_drawer(self):
         e = self.env
-        yaw = self._grasp_yaw(0.0, math.pi)  # close the fingers along x, across the bar
+        cab_yaw = _quat_yaw(e.model.body_quat[e.model.body("cabinet").id])
+        yaw = self._grasp_yaw(cab_yaw, math.pi)  # close the fingers along the pull, across the bar
+        out_dir = -np.array([math.cos(cab_yaw), math.sin(cab_yaw)])  # the drawer slides out along the cabinet's -x
         handle = lambda: e.data.geom_xpos[e.model.geom("handle").id].copy()
         pulled = {}
 
-        def out():  # 13 cm toward the robot from where the handle was grasped
-            pulled.setdefault("xy", handle()[:2] + [-0.13, 0])
+        def out():  # 13 cm out of the cabinet from where the handle was grasped
+            pulled.setdefault("xy", handle()[:2] + 0.13 * out_dir)
             return np.r_[pulled["xy"], handle()[2]], yaw
         # Half-open on the way down: fully open, a finger would land on the cabinet's top.
         return [self._move(lambda: (handle(), yaw), -0.1), self._grip(1, lambda: self.env.gripper_opening < 0.02),
@@ -1344,10 +1408,30 @@ def check_experts(episodes, seed, tasks=TASKS, progress=True):
     return result, 1000 * float(np.median(step_times))
 
 
+def layout_distances(tasks=TASKS, train=200, held_out=50, split="test"):
+    """Per task, the median distance (m) from a held-out layout (seeds of `split`) to its
+    nearest training layout (demo seeds 0..train-1), and the same within the training
+    set (each demo layout to its nearest other one) for scale."""
+    out = {}
+    for task in tasks:
+        env = make_env(task, masks=False)
+        vec = lambda s: (env.reset(seed=s), env.layout_vector())[1]
+        tr = np.stack([vec(s) for s in range(train)])
+        te = np.stack([vec(SPLIT_SEEDS[split] + s) for s in range(held_out)])
+        env.close()
+        d_te = np.linalg.norm(te[:, None] - tr[None], axis=-1).min(1)
+        d_tr = np.linalg.norm(tr[:, None] - tr[None], axis=-1) + np.diag(np.full(train, np.inf))
+        out[task] = {"held_out_to_train": float(np.median(d_te)), "train_to_train": float(np.median(d_tr.min(1))),
+                     "dims": int(tr.shape[1])}
+    return out
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--check", action="store_true", help="run every task's expert and report success")
     p.add_argument("--collect", action="store_true", help="collect robot demos (and ego videos)")
+    p.add_argument("--layouts", action="store_true",
+                   help="median distance from a test layout to its nearest training layout, per task")
     p.add_argument("--episodes", type=int, default=20, help="--check: episodes per task")
     p.add_argument("--episodes-per-task", type=int, default=200, help="--collect: demos per task")
     p.add_argument("--ego-episodes", type=int, default=120, help="--collect: egocentric clips")
@@ -1369,6 +1453,13 @@ def main(argv=None):
         print(f"median env step: {step_ms:.2f} ms")
         if a.json:
             print(json.dumps({"success": res, "step_ms": step_ms}))
+    elif a.layouts:
+        res = layout_distances(tasks, train=a.episodes_per_task, held_out=a.episodes)
+        print(f"{'task':<12}{'test -> nearest demo':>22}{'demo -> nearest demo':>22}")
+        for t, r in res.items():
+            print(f"{t:<12}{100 * r['held_out_to_train']:>19.1f} cm{100 * r['train_to_train']:>19.1f} cm")
+        if a.json:
+            print(json.dumps(res))
     elif a.collect:
         t0 = time.time()
         n = collect_demos(os.path.join(a.out, "robot"), a.episodes_per_task, tasks,
@@ -1377,7 +1468,7 @@ def main(argv=None):
         collect_ego(os.path.join(a.out, "ego"), a.ego_episodes)
         print(f"{n} demos in {t1 - t0:.1f} s, {a.ego_episodes} ego clips in {time.time() - t1:.1f} s")
     else:
-        p.error("choose --check or --collect")
+        p.error("choose --check, --collect or --layouts")
 
 
 if __name__ == "__main__":

@@ -21,7 +21,7 @@ def test_env_checker(task):
 
 def test_registered_with_gymnasium():
     import gymnasium as gym
-    env = gym.make("XArm7-stack-v0", render_mode="rgb_array")
+    env = gym.make("XArm7-tower-v0", render_mode="rgb_array")
     env.reset(seed=0)
     assert env.render().shape == (64, 64, 3)
     env.close()
@@ -56,7 +56,7 @@ def test_forward_kinematics_matches_real_xarm7_and_mujoco():
 
 
 def test_ik_tracks_targets_within_joint_limits():
-    env = xarm_env.make_env("stack")
+    env = xarm_env.make_env("tower")
     env.reset(seed=0)
     for _ in range(8):  # to (0.56, 0.08, 0.07): well inside the reachable workspace
         env.step(np.array([1.0, 0.5, -1.0, 0.5, 1.0]))
@@ -198,7 +198,7 @@ def test_bad_actions_and_options():
     with pytest.raises(ValueError, match="unknown task"):
         xarm_env.make_env("juggle")
     with pytest.raises(ValueError, match="unknown perturbation"):
-        xarm_env.make_env("stack", perturbation="earthquake")
+        xarm_env.make_env("tower", perturbation="earthquake")
 
 
 def test_demo_files_and_corruption(tiny_data, tmp_path):

@@ -191,7 +191,8 @@ def _env_command(envs, options, slot, cmd):
         obs, _, _, truncated, info = env.step(arg)
         success, unstable = bool(info["is_success"]), bool(info.get("unstable"))
     return {"obs": obs, "success": success, "unstable": unstable, "truncated": bool(truncated),
-            "grasp": env.grasp_target(), "render_s": env.render_seconds}
+            "grasp": env.grasp_target(), "stage": env.tower_stage() if task == "tower" else None,
+            "render_s": env.render_seconds}
 
 
 def _release(envs, task):
@@ -285,6 +286,7 @@ class Episode:
         self.obs, self.start, self.grasp = first["obs"], first["grasp"], first["grasp"]
         self.queue, self.frames, self.t = [], [], 0
         self.close_xy, self.moved, self.grip = None, 0.0, -1.0  # grasp diagnostics; the env resets the gripper open
+        self.stage = first["stage"]  # tower: the most placements that ever stood (None for other tasks)
         self.success, self.unstable = False, False
 
     def next_action(self):
@@ -300,8 +302,11 @@ class Episode:
         """Take one step's result; True when the episode has ended."""
         self.t += 1
         self.obs, self.grasp = r["obs"], r["grasp"]
-        # How far the grasp target has been carried: lifted (objects) or pulled (the handle).
-        self.moved = max(self.moved, float(abs(r["grasp"] - self.start)[0 if self.task == "drawer" else 2]))
+        # How far the grasp target has been carried: lifted (objects) or pulled (the handle, in xy: the cabinet turns).
+        d = r["grasp"] - self.start
+        self.moved = max(self.moved, float(np.linalg.norm(d[:2]) if self.task == "drawer" else abs(d[2])))
+        if r["stage"] is not None:
+            self.stage = max(self.stage, r["stage"])
         if r["unstable"]:
             warnings.warn(f"{self.task} seed {self.seed}: physics went unstable; counted as a failure")
             self.unstable = True
@@ -318,7 +323,7 @@ class Episode:
         return {"success": self.success, "steps": self.t, "unstable": self.unstable,
                 "frames": self.frames if self.record else None,
                 "close_xy_mm": None if self.close_xy is None else round(1000 * self.close_xy, 1),
-                "moved_mm": round(1000 * self.moved, 1)}
+                "moved_mm": round(1000 * self.moved, 1), "stage": self.stage}
 
 
 def rollouts(model, task, seeds, perturbation="none", severity=1.0, latent_hook=None, record=(),
@@ -484,7 +489,7 @@ def _records(mode, task, seeds, results, recorded, videos_dir, perturbation):
             write_stills(name + ".png", r["frames"])
         records.append({"mode": mode, "task": task, "seed": seed, "success": bool(r["success"]),
                         "steps": r["steps"], "unstable": r["unstable"], "perturbation": perturbation,
-                        "close_xy_mm": r["close_xy_mm"], "moved_mm": r["moved_mm"]})
+                        "close_xy_mm": r["close_xy_mm"], "moved_mm": r["moved_mm"], "stage": r["stage"]})
     return records
 
 
@@ -524,7 +529,12 @@ def table(records, title, carried_mm=20.0):
                      + f" | {a['pc_success']:.1f} [{a['ci95'][0]:.1f}, {a['ci95'][1]:.1f}] | " + "; ".join(grasp) + " |")
     lines.append(f"\nSuccess (%), {per[tasks[0]]['n']} held-out episodes per task and mode. First grasp: the median "
                  f"distance (tool centre to target, horizontal) when the gripper first closed; the share of episodes "
-                 f"whose target rose (the drawer handle: was pulled) at least {carried_mm:.0f} mm.\n")
+                 f"whose target rose (the drawer handle: was pulled) at least {carried_mm:.0f} mm.")
+    if "tower" in tasks:  # the multi-stage task's partial progress: the first placement stood at some step
+        stood = lambda m: 100 * np.mean([(r.get("stage") or 0) >= 1 for r in records if r["mode"] == m and r["task"] == "tower"])
+        lines.append("Tower: episodes whose first placement (green on red) stood at some step: "
+                     + ", ".join(f"{m} {stood(m):.0f}%" for m in agg) + ".")
+    lines.append("")
     return "\n".join(lines)
 
 

@@ -297,3 +297,29 @@ def test_expert_pauses_only_while_the_gripper_moves(task):
     assert info["is_success"]
     n_grip = sum(p[0] == "grip" for p in expert.plan)
     assert 0 < still <= 3 * n_grip, (still, n_grip)
+
+
+def test_layout_vector_follows_each_object():
+    """Moving one block 1 cm moves its own two entries of the layout vector by 1 cm, nothing else;
+    turning it by a quarter turn changes nothing (a cube's symmetry)."""
+    env = xarm_env.make_env("tower", masks=False)
+    env.reset(seed=0)
+    v0 = env.layout_vector()
+    adr = env.model.jnt_qposadr[env.model.body_jntadr[env.model.body("block_green").id]]
+    env.data.qpos[adr] += 0.01
+    mujoco.mj_forward(env.model, env.data)
+    dv = env.layout_vector() - v0
+    assert np.allclose(dv, np.eye(9)[3] * 0.01, atol=1e-9)
+    q = env.data.qpos[adr + 3:adr + 7].copy()
+    quarter = np.array([math.cos(math.pi / 4), 0, 0, math.sin(math.pi / 4)])
+    mujoco.mju_mulQuat(env.data.qpos[adr + 3:adr + 7], quarter, q)
+    mujoco.mj_forward(env.model, env.data)
+    assert np.allclose(env.layout_vector() - v0, np.eye(9)[3] * 0.01, atol=1e-6)
+
+
+def test_layouts_command_json():
+    p = run_script("xarm_env.py", "--layouts", "--episodes", "5", "--episodes-per-task", "20", "--json")
+    out = json.loads(p.stdout.strip().splitlines()[-1])
+    assert {t: r["dims"] for t, r in out.items()} == {"pick_place": 8, "tower": 9, "drawer": 3, "insert": 5}
+    for r in out.values():  # 20 demo layouts leave held-out ones centimetres away, never on top of one
+        assert 0.005 < r["held_out_to_train"] < 0.3

@@ -341,3 +341,18 @@ def test_grasp_diagnostics_measure_the_first_closing(monkeypatch):
     rec = {"mode": "fast", "task": "drawer", "success": True, **{k: r[k] for k in ("close_xy_mm", "moved_mm")}}
     table = evaluate.table([rec], "Success")
     assert "| fast | 100.0 | 100.0 [" in table and f"| {r['close_xy_mm']:.0f} mm, 100% |" in table
+
+
+def test_tower_stage_is_recorded_and_tabled(monkeypatch):
+    """The expert driven through the rollout loop builds the whole tower: stage 2; the table's
+    tower line counts the episodes whose first placement ever stood."""
+    envs = []
+    make = xarm_env.make_env
+    monkeypatch.setattr(xarm_env, "make_env", lambda *a, **k: envs.append(make(*a, **k)) or envs[-1])
+    r = evaluate.rollout(_ScriptedPolicy(envs), "tower", 1_000_001, exec_steps=1)
+    assert r["success"] and r["stage"] == 2 and r["moved_mm"] >= 20
+    r0 = evaluate.rollout(_ScriptedPolicy(envs, close_at_once=True), "tower", 1_000_001, exec_steps=1)
+    assert not r0["success"] and r0["stage"] == 0
+    recs = [{"mode": "lawa", "task": "tower", "success": False, "close_xy_mm": 5.0, "moved_mm": 30.0, "stage": s}
+            for s in (1, 0, 0, 0)]
+    assert "lawa 25%" in evaluate.table(recs, "Success")

@@ -1410,8 +1410,9 @@ def check_experts(episodes, seed, tasks=TASKS, progress=True):
 
 def layout_distances(tasks=TASKS, train=200, held_out=50, split="test"):
     """Per task, the median distance (m) from a held-out layout (seeds of `split`) to its
-    nearest training layout (demo seeds 0..train-1), and the same within the training
-    set (each demo layout to its nearest other one) for scale."""
+    nearest training layout (demo seeds 0..train-1: the demos' own, but for the 1-3% whose
+    expert failed and was skipped), and the same within the training set (each demo
+    layout to its nearest other one) for scale."""
     out = {}
     for task in tasks:
         env = make_env(task, masks=False)
@@ -1432,8 +1433,8 @@ def main(argv=None):
     p.add_argument("--collect", action="store_true", help="collect robot demos (and ego videos)")
     p.add_argument("--layouts", action="store_true",
                    help="median distance from a test layout to its nearest training layout, per task")
-    p.add_argument("--episodes", type=int, default=20, help="--check: episodes per task")
-    p.add_argument("--episodes-per-task", type=int, default=200, help="--collect: demos per task")
+    p.add_argument("--episodes", type=int, default=20, help="--check: episodes per task; --layouts: test layouts")
+    p.add_argument("--episodes-per-task", type=int, default=200, help="--collect: demos per task; --layouts: demo layouts")
     p.add_argument("--ego-episodes", type=int, default=120, help="--collect: egocentric clips")
     p.add_argument("--seed", type=int, default=None,
                    help=f"first seed (default: {EVAL_SEED_OFFSET} for --check, held out; 0 for --collect)")

@@ -311,8 +311,7 @@ def test_layout_vector_follows_each_object():
     dv = env.layout_vector() - v0
     assert np.allclose(dv, np.eye(9)[3] * 0.01, atol=1e-9)
     q = env.data.qpos[adr + 3:adr + 7].copy()
-    quarter = np.array([math.cos(math.pi / 4), 0, 0, math.sin(math.pi / 4)])
-    mujoco.mju_mulQuat(env.data.qpos[adr + 3:adr + 7], quarter, q)
+    mujoco.mju_mulQuat(env.data.qpos[adr + 3:adr + 7], xarm_env._yaw_quat(math.pi / 2), q)
     mujoco.mj_forward(env.model, env.data)
     assert np.allclose(env.layout_vector() - v0, np.eye(9)[3] * 0.01, atol=1e-6)
 

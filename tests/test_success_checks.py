@@ -8,23 +8,21 @@ expert stopped just before it releases.
 """
 import math
 
+import mujoco
 import numpy as np
 import pytest
 
 import xarm_env
 from xarm_env import BLOCK_HALF, PEG_HALF, PLATE_TOP, TOWER, WALL_HALF
 
-HOME_GRIP_OPEN = np.array([0, 0, 0, 0, -1.0], np.float32)
+HOLD_OPEN = np.array([0, 0, 0, 0, -1.0], np.float32)
 
 
 def _quat(yaw=0.0, roll=0.0):
     """Rz(yaw) Rx(roll) as a (w, x, y, z) quaternion."""
-    qz = np.array([math.cos(yaw / 2), 0, 0, math.sin(yaw / 2)])
-    qx = np.array([math.cos(roll / 2), math.sin(roll / 2), 0, 0])
-    w1, x1, y1, z1 = qz
-    w2, x2, y2, z2 = qx
-    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+    q = np.zeros(4)
+    mujoco.mju_mulQuat(q, xarm_env._yaw_quat(yaw), np.array([math.cos(roll / 2), math.sin(roll / 2), 0, 0]))
+    return q
 
 
 def _place(env, body, xyz, yaw=0.0, roll=0.0):
@@ -37,11 +35,10 @@ def _place(env, body, xyz, yaw=0.0, roll=0.0):
 
 def settle(env, steps=10):
     """Step with the arm still and the gripper open; returns (fired at any step, at the end)."""
-    import mujoco
     mujoco.mj_forward(env.model, env.data)
     fired = []
     for _ in range(steps):
-        *_, info = env.step(HOME_GRIP_OPEN)
+        *_, info = env.step(HOLD_OPEN)
         fired.append(info["is_success"])
     return any(fired), fired[-1]
 
@@ -220,14 +217,28 @@ def test_drawer_opened_9cm_fails_11cm_succeeds(opening, expected):
 
 
 def test_drawer_layouts_turn_and_the_expert_follows():
-    """The cabinet turns +-30 deg (v4): over 40 held-out seeds its yaw spans most of that,
+    """The cabinet turns +-30 deg (v4): over 40 validation seeds its yaw spans most of that,
     and the expert pulls the drawer out along the turned axis on every one tried."""
     env = xarm_env.make_env("drawer", masks=False)
     yaws = []
     for s in range(40):
-        env.reset(seed=xarm_env.TEST_SEED_OFFSET + s)
+        env.reset(seed=xarm_env.EVAL_SEED_OFFSET + s)
         yaws.append(env.layout_vector()[2] / xarm_env.CABINET_LEVER)
     assert max(yaws) > math.radians(20) and min(yaws) < -math.radians(20)
     turned = int(np.argmax(np.abs(yaws)))
-    ok, _, _ = xarm_env.run_expert(env, xarm_env.TEST_SEED_OFFSET + turned)
+    ok, _, _ = xarm_env.run_expert(env, xarm_env.EVAL_SEED_OFFSET + turned)
     assert ok
+
+
+def test_episode_ends_reads_the_peg_and_the_tower():
+    """experiments/episode_ends.py's reading of an end state, on states placed as above."""
+    from experiments import episode_ends
+    env, hole = _insert_scene()
+    _place(env, "peg", (*hole, 2 * WALL_HALF + 0.015 + 0.002), roll=math.pi / 2)
+    settle(env)
+    end = episode_ends.episode_end(env)
+    assert end["tilt_deg"] > 80 and end["xy_mm"] < 8 and not end["held"]
+    env = _tower_scene()
+    _stack(env, TOWER[:2])
+    settle(env)
+    assert episode_ends.episode_end(env) == {"stage": 1, "held": []}

@@ -178,16 +178,21 @@ ROW_BLOCK = 4
 
 
 def _env_command(envs, options, slot, cmd):
-    """(task, "reset", seed) or (task, "step", action) for the env of (slot, task), made on
-    first use and kept in `envs` -> what the rollout loop reads."""
+    """(task, "reset", seed), (task, "step", action) or (task, "future", (horizon, stride))
+    for the env of (slot, task), made on first use and kept in `envs` with the scripted
+    expert that shadows the episode (Table 3's oracle) -> what the rollout loop reads."""
     task, kind, arg = cmd
     if (slot, task) not in envs:
-        envs[slot, task] = xarm_env.make_env(task, masks=False, **options)
-    env = envs[slot, task]
+        envs[slot, task] = [xarm_env.make_env(task, masks=False, **options), None]
+    env, expert = envs[slot, task]
+    if kind == "future":  # the expert's noise-free continuation from here; the env is left as it was
+        return {"future": xarm_env.expert_future(env, expert, *arg)}
     if kind == "reset":
         obs, _ = env.reset(seed=arg)
+        envs[slot, task][1] = xarm_env.Expert(env)  # its plan reads the new layout
         success, unstable, truncated = False, False, False
     else:
+        expert.track()
         obs, _, _, truncated, info = env.step(arg)
         success, unstable = bool(info["is_success"]), bool(info.get("unstable"))
     return {"obs": obs, "success": success, "unstable": unstable, "truncated": bool(truncated),
@@ -197,7 +202,7 @@ def _env_command(envs, options, slot, cmd):
 
 def _release(envs, task):
     for key in [k for k in envs if k[1] == task]:
-        envs.pop(key).close()
+        envs.pop(key)[0].close()
 
 
 def _env_worker(conn, options):
@@ -212,8 +217,8 @@ def _env_worker(conn, options):
             else:
                 conn.send([(i, _env_command(envs, options, i, c)) for i, c in msg])
     finally:
-        for e in envs.values():
-            e.close()
+        for env, _ in envs.values():
+            env.close()
 
 
 class EnvPool:
@@ -250,8 +255,8 @@ class EnvPool:
             conn.send(("release", task))
 
     def close(self):
-        for e in self.envs.values():
-            e.close()
+        for env, _ in self.envs.values():
+            env.close()
         self.envs = {}
         for conn in self.conns:
             conn.send(None)
@@ -266,15 +271,20 @@ class EnvPool:
         self.close()
 
 
-def policy_chunks(model, observations, generators, latent_hook=None):
+def policy_chunks(model, observations, generators, latent_hook=None, latent=None):
     """One batched policy call: a list of observations -> action chunks (n, H, A).
-    Row i's noise comes from generators[i]; the batch is padded to a multiple of ROW_BLOCK."""
+    Row i's noise comes from generators[i]; the batch is padded to a multiple of ROW_BLOCK.
+    latent: (n, F, L, d_q) latent actions given clean in place of the imagined ones (oracle)."""
     n = len(observations)
-    rows = observations + [observations[-1]] * (-n % ROW_BLOCK)
-    gens = list(generators) + [torch.Generator().manual_seed(0) for _ in range(len(rows) - n)]
+    pad = -n % ROW_BLOCK
+    rows = observations + [observations[-1]] * pad
+    gens = list(generators) + [torch.Generator().manual_seed(0) for _ in range(pad)]
     obs = {k: np.stack([o[k] for o in rows]) for k in ("base", "wrist", "state")}
     hook = latent_hook(gens) if latent_hook is not None else None
-    return model.predict_action_chunk(obs, [o["instruction"] for o in rows], generator=gens, latent_hook=hook)[:n]
+    if latent is not None:
+        latent = torch.cat([latent, latent[-1:].expand(pad, *latent.shape[1:])])
+    return model.predict_action_chunk(obs, [o["instruction"] for o in rows], generator=gens, latent_hook=hook,
+                                      latent=latent)[:n]
 
 
 class Episode:
@@ -327,12 +337,14 @@ class Episode:
 
 
 def rollouts(model, task, seeds, perturbation="none", severity=1.0, latent_hook=None, record=(),
-             exec_steps=EXEC_STEPS, num_envs=None, workers=0, timing=None, on_done=None, pool=None):
+             exec_steps=EXEC_STEPS, num_envs=None, workers=0, timing=None, on_done=None, pool=None, oracle=None):
     """Closed-loop episodes of one task from `seeds`, `num_envs` at a time. All live
     episodes share one policy call per chunk; an ended episode's slot takes the next
     seed at the next chunk boundary. Each episode's outcome depends only on its seed
     (its layout, and its policy noise from a generator seeded by it), not on N or on
-    `workers`. latent_hook: generators -> hook (Table 3). record: seeds to keep frames
+    `workers`. latent_hook: generators -> hook (Table 3). oracle: base-camera futures
+    (n, F+1, H, W, 3) uint8 -> latent actions (n, F, L, d_q), given to the policy clean in
+    place of its own (Table 3's oracle row; see oracle_latents). record: seeds to keep frames
     of. timing: a dict that collects policy / env / render seconds. pool: an EnvPool
     of this perturbation to reuse (else one is made and closed). Returns results in
     the order of `seeds`."""
@@ -357,7 +369,13 @@ def rollouts(model, task, seeds, perturbation="none", severity=1.0, latent_hook=
                 count_render(i, r)
             t1 = time.perf_counter()
             live = [i for i in range(n) if slots[i] is not None]
-            chunks = policy_chunks(model, [slots[i].obs for i in live], [slots[i].generator for i in live], latent_hook)
+            latent = None
+            if oracle is not None:
+                cfg = model.cfg
+                futures = pool.run({i: (task, "future", (cfg.horizon, cfg.video_stride)) for i in live})
+                latent = oracle(np.stack([futures[i]["future"] for i in live]))
+            chunks = policy_chunks(model, [slots[i].obs for i in live], [slots[i].generator for i in live], latent_hook,
+                                   latent)
             t2 = time.perf_counter()
             for i, chunk in zip(live, chunks):
                 slots[i].queue = list(chunk[:exec_steps])
@@ -388,6 +406,19 @@ def rollout(model, task, seed, perturbation="none", severity=1.0, latent_hook=No
     """One closed-loop episode (rollouts() with one seed)."""
     return rollouts(model, task, [seed], perturbation, severity, latent_hook, (seed,) if record else (),
                     exec_steps, num_envs=1)[0]
+
+
+def oracle_latents(tokenizer):
+    """Table 3's oracle: the frozen tokenizer's codebook embeddings of the expert's
+    future, as train.latent_targets makes the policy's targets: (n, F+1, H, W, 3) uint8
+    -> (n, F, L, d_q)."""
+    def encode(frames):
+        x = torch.as_tensor(frames).permute(0, 1, 4, 2, 3).float() / 255
+        return tokenizer.encode(x)[1]
+    return encode
+
+
+INTERVENTIONS = ("gaussian", "shuffle", "oracle")  # Table 3's rows beside the unperturbed one
 
 
 def latent_hooks(cfg, sigma=1.0):
@@ -451,9 +482,10 @@ def find_policies(runs, modes):
 
 def evaluate_success(models, tasks, episodes, seed0, perturbation="none", severity=1.0, latent_hook=None,
                      videos_dir=None, videos_per=1, desc="eval", exec_steps=EXEC_STEPS, num_envs=None, workers=WORKERS,
-                     timing=None):
-    """Every (mode, task, episode), episodes of a task `num_envs` at a time. Returns
-    per-episode records, in (mode, task, seed) order."""
+                     timing=None, oracle=None):
+    """Every (mode, task, episode), episodes of a task `num_envs` at a time. latent_hook
+    and oracle (Table 3) apply to LAWA only. Returns per-episode records, in (mode, task,
+    seed) order."""
     from tqdm import tqdm
     records = []
     bar = tqdm(total=len(models) * len(tasks) * episodes, desc=desc, dynamic_ncols=True)
@@ -466,12 +498,12 @@ def evaluate_success(models, tasks, episodes, seed0, perturbation="none", severi
 
     with EnvPool(workers, perturbation=perturbation, severity=severity) as pool:
         for mode, model in models.items():
-            hook = latent_hook if mode == "lawa" else None
+            hook, given = (latent_hook, oracle) if mode == "lawa" else (None, None)
             for task in tasks:
                 seeds = [seed0 + i for i in range(episodes)]
                 recorded = seeds[:videos_per] if videos_dir is not None else []
                 results = rollouts(model, task, seeds, perturbation, severity, hook, recorded, exec_steps, num_envs,
-                                   timing=timing, on_done=done, pool=pool)
+                                   timing=timing, on_done=done, pool=pool, oracle=given)
                 records += _records(mode, task, seeds, results, recorded, videos_dir, perturbation)
     bar.close()
     return records
@@ -787,23 +819,27 @@ def figure4(a, out):
 
 
 def table3(a, out):
-    """Table 3: LAWA unperturbed and with its model-visible latent state perturbed."""
+    """Table 3: LAWA unperturbed, with its model-visible latent state perturbed (Gaussian,
+    shuffle), and given the expert's true future latents instead (oracle), on the same seeds."""
     models = find_policies(a.runs, a.modes)
     if "lawa" not in models:
         raise FileNotFoundError(f"--latent-intervention needs a lawa policy at {a.runs}/lawa/ckpt.pt")
     lawa = {"lawa": models["lawa"]}
     hooks = latent_hooks(lawa["lawa"].cfg, a.sigma)
-    records, summary = [], {}
-    for name in ("unperturbed", a.latent_intervention):
-        recs = evaluate_success(lawa, a.tasks, a.episodes, a.seed, latent_hook=hooks[name], desc=f"lawa {name}",
-                                **rollout_args(a))
+    records, summary, oracle = [], {}, None
+    if "oracle" in a.latent_intervention:
+        tokenizer = train.load_tokenizer(train.load_checkpoint(lawa["lawa"].source["path"])["tokenizer"])
+        oracle = oracle_latents(tokenizer)
+    for name in ["unperturbed"] + a.latent_intervention:
+        recs = evaluate_success(lawa, a.tasks, a.episodes, a.seed, latent_hook=hooks.get(name), desc=f"lawa {name}",
+                                oracle=oracle if name == "oracle" else None, **rollout_args(a))
         for r in recs:
             r["intervention"] = name
         records += recs
         summary[name] = aggregate(recs)["lawa"]["average"]["pc_success"]
     md = ("### Latent-action interventions (Table 3)\n\n| input | SR (%) |\n|---|---|\n"
           + "".join(f"| {k} | {v:.1f} |\n" for k, v in summary.items()))
-    return write_rollouts(a, out, f"intervention_{a.latent_intervention}", records, summary, md, lawa)
+    return write_rollouts(a, out, "intervention_" + "_".join(a.latent_intervention), records, summary, md, lawa)
 
 
 def table2(a, out):
@@ -897,8 +933,9 @@ def main(argv=None):
     p.add_argument("--device", default="cpu", help="torch device for --latency (cpu, cuda)")
     p.add_argument("--perturb", default="", help="Table 2: comma-separated perturbations or 'all'")
     p.add_argument("--severity", type=float, default=1.0, help="perturbation severity in [0, 1]")
-    p.add_argument("--latent-intervention", default="", choices=["", "gaussian", "shuffle"],
-                   help="Table 3: perturb LAWA's model-visible latent state")
+    p.add_argument("--latent-intervention", default="", help="Table 3: comma-separated rows beside the unperturbed "
+                   f"one, or 'all': {', '.join(INTERVENTIONS)} (perturb LAWA's model-visible latent state, or give it "
+                   "the expert's true future latents)")
     p.add_argument("--sigma", type=float, default=1.0, help="std of the Gaussian latent intervention")
     p.add_argument("--imagine", action="store_true", help="Figure 4: attention maps; LAWA's imagined intentions decoded")
     p.add_argument("--tokenizer", action="store_true", help="held-out tokenizer metrics and the action probe")
@@ -920,8 +957,11 @@ def main(argv=None):
     a.modes = [m for m in a.modes.split(",") if m]
     a.tasks = [t for t in a.tasks.split(",") if t]
     a.perturb = list(xarm_env.PERTURBATIONS) if a.perturb == "all" else [x for x in a.perturb.split(",") if x]
+    a.latent_intervention = (list(INTERVENTIONS) if a.latent_intervention == "all"
+                             else [x for x in a.latent_intervention.split(",") if x])
     for kind, given, known, also in (("mode", a.modes, wam.MODES, ""), ("task", a.tasks, xarm_env.TASKS, ""),
-                                     ("perturbation", a.perturb, xarm_env.PERTURBATIONS, " or all")):
+                                     ("perturbation", a.perturb, xarm_env.PERTURBATIONS, " or all"),
+                                     ("latent intervention", a.latent_intervention, INTERVENTIONS, " or all")):
         for x in given:
             if x not in known:
                 p.error(f"unknown {kind} {x!r}; choose from {', '.join(known)}{also}")

@@ -61,7 +61,8 @@ class TrainConfig:
     dinov2_dir: str = ""            # local torch.hub directory holding DINOv2 (no download)
     perceptual: str = "ssim"        # tokenizer perceptual loss: ssim | lpips (needs the lpips package)
     no_video_pretrain: bool = False  # start the policy's video expert from scratch
-    tau_shift: float = wam.WAMConfig.tau_shift_action  # flow-time shift of the latent and action branches (1 = uniform tau)
+    tau_shift: float = wam.WAMConfig.tau_shift_action  # flow-time shift of the action branch (1 = uniform tau)
+    tau_shift_latent: float = 0.0   # flow-time shift of the latent branch (lawa); 0 = --tau-shift
     lambda_video: float = wam.WAMConfig.lambda_video  # Eq. (4) weight of the video loss (0: the plain-policy yardstick)
     lambda_latent: float = wam.WAMConfig.lambda_latent  # Eq. (4) weight of the latent loss (lawa)
     action_regression: bool = False  # yardstick: regress the action chunk (MSE) instead of flow matching
@@ -103,7 +104,7 @@ def model_configs(cfg, vocab):
     t = tok.TokenizerConfig(aux=cfg.aux, aux_grad=cfg.aux_grad, encoder=cfg.encoder, dinov2_dir=cfg.dinov2_dir,
                             perceptual=cfg.perceptual, codebook_size=cfg.codebook_size)
     w = wam.WAMConfig(mode=cfg.mode, vocab=vocab, state_dim=xarm_env.STATE_DIM,
-                      tau_shift_latent=cfg.tau_shift, tau_shift_action=cfg.tau_shift, lambda_video=cfg.lambda_video,
+                      tau_shift_latent=cfg.tau_shift_latent or cfg.tau_shift, tau_shift_action=cfg.tau_shift, lambda_video=cfg.lambda_video,
                       lambda_latent=cfg.lambda_latent,
                       action_regression=cfg.action_regression, use_proprio=cfg.proprio)
     if cfg.preset == "tiny":
@@ -794,6 +795,7 @@ def parse_config(argv=None):
               (cfg.steps >= 0, f"--steps must be >= 0, got {cfg.steps}"),
               (cfg.lr >= 0, f"--lr must be >= 0 (0 = the stage's default), got {cfg.lr}"),
               (cfg.tau_shift > 0, f"--tau-shift must be > 0, got {cfg.tau_shift}"),
+              (cfg.tau_shift_latent >= 0, f"--tau-shift-latent must be >= 0 (0 = --tau-shift), got {cfg.tau_shift_latent}"),
               (cfg.lambda_video >= 0, f"--lambda-video must be >= 0, got {cfg.lambda_video}"),
               (cfg.lambda_latent >= 0, f"--lambda-latent must be >= 0, got {cfg.lambda_latent}"),
               (cfg.device == "cpu" or torch.cuda.is_available(), f"--device {cfg.device} asked for, but CUDA is not available")]

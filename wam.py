@@ -445,9 +445,11 @@ class WorldActionModel(nn.Module):
 
     @torch.no_grad()
     def sample(self, images, words, state, use_cache=True, latent_hook=None, generator=None,
-               need_weights=False, steps=None):
+               need_weights=False, steps=None, latent=None):
         """Euler-integrate the branches this mode denoises at inference from tau = 1
         to 0. latent_hook(y) perturbs the model-visible latent state (Table 3).
+        latent: clean latent actions l (B, F, L, d_q) in codebook units, shown at tau = 0
+        at every step in place of the imagined ones and not denoised (Table 3's oracle).
         generator: one torch.Generator for the batch, or a list of one per row, so that
         a row's noise does not depend on which other rows share its batch.
         Returns {branch: clean sample}, plus last-step attention if asked."""
@@ -460,6 +462,11 @@ class WorldActionModel(nn.Module):
                   "action": (B, cfg.horizon, cfg.action_dim)}
         branches = INFER_BRANCHES[cfg.mode]
         y = {b: gaussian(shapes[b], generator, dev) for b in branches}
+        if latent is not None:
+            if "latent" not in branches:
+                raise ValueError(f"a given latent needs a mode with a latent expert, not {cfg.mode!r}")
+            branches = [b for b in branches if b != "latent"]
+            y["latent"] = ((latent.to(dev) - self.latent_mean) / self.latent_std).flatten(1, 2)  # (B, F*L, d_q)
         if cfg.action_regression:  # one step from the blank input gives the regressed chunk
             y["action"], steps = torch.zeros(shapes["action"], device=dev), 1
         weights = None
@@ -468,9 +475,12 @@ class WorldActionModel(nn.Module):
             if latent_hook is not None and "latent" in visible:
                 visible["latent"] = latent_hook(visible["latent"])
             last = need_weights and i == steps - 1
-            v, w = self.denoise_step(visible, cache, torch.full((B,), 1.0 - i / steps, device=dev), use_cache, last)
+            tau = {b: torch.full((B,), 1.0 - i / steps, device=dev) for b in branches}
+            if latent is not None:
+                tau["latent"] = torch.zeros(B, device=dev)
+            v, w = self.denoise_step(visible, cache, tau, use_cache, last)
             weights = w if last else weights
-            y = {b: y[b] - (1.0 / steps) * v[b] for b in branches}  # Euler: dtau = -1/steps
+            y = {**y, **{b: y[b] - (1.0 / steps) * v[b] for b in branches}}  # Euler: dtau = -1/steps
         result = dict(y)
         if "latent" in result:  # back to codebook units; no nearest-code projection
             result["latent"] = (result["latent"] * self.latent_std + self.latent_mean).view(

@@ -571,7 +571,19 @@ class XArmEnv(gym.Env):
             raise ValueError(f"action must have shape ({ACTION_DIM},) [dx, dy, dz, dyaw, gripper], got {action.shape}")
         if not np.all(np.isfinite(action)):
             raise ValueError(f"action contains NaN or inf: {action}")
-        action = np.clip(action, -1.0, 1.0)
+        unstable = self.advance(action)
+        self._steps += 1
+        success = (not unstable) and self.is_success()
+        obs = self._observe()  # first: the masks in info belong to this observation
+        info = self._info(success)
+        info["unstable"] = unstable
+        truncated = self._steps >= self.max_steps
+        return obs, float(success), bool(success or unstable), bool(truncated), info
+
+    def advance(self, action):
+        """Apply one control step's action to the simulator (no observation, no step
+        count). Returns whether the physics went unstable (then a finite state is restored)."""
+        action = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
         self._target_pos = np.clip(self._target_pos + action[:3] * MAX_DPOS, WORKSPACE_LO, WORKSPACE_HI)
         self._target_yaw = float(np.clip(self._target_yaw + action[3] * MAX_DYAW, -math.pi, math.pi))
         self._gripper_cmd = float(action[4])
@@ -580,17 +592,26 @@ class XArmEnv(gym.Env):
         d.ctrl[:7] = self._q_target
         d.ctrl[7:9] = FINGER_STROKE * (1.0 - self._gripper_cmd) / 2.0
         mujoco.mj_step(self.model, d, nstep=SUBSTEPS)
-        self._steps += 1
         unstable = not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel)))
         if unstable:  # keep rendering possible: restore a finite state, report failure
             mujoco.mj_resetData(self.model, d)
             mujoco.mj_forward(self.model, d)
-        success = (not unstable) and self.is_success()
-        obs = self._observe()  # first: the masks in info belong to this observation
-        info = self._info(success)
-        info["unstable"] = unstable
-        truncated = self._steps >= self.max_steps
-        return obs, float(success), bool(success or unstable), bool(truncated), info
+        return unstable
+
+    def snapshot(self):
+        """The simulator's and the controller's state, for restore() (expert_future's look-ahead)."""
+        sim = mujoco.MjData(self.model)
+        mujoco.mj_copyData(sim, self.model, self.data)  # all of it: after mj_step the kinematics lag qpos by a substep
+        return sim, self._q_target.copy(), self._target_pos.copy(), self._target_yaw, self._gripper_cmd
+
+    def restore(self, snap):
+        sim, q, pos, self._target_yaw, self._gripper_cmd = snap
+        self._q_target, self._target_pos = q.copy(), pos.copy()
+        mujoco.mj_copyData(self.data, self.model, sim)
+
+    def camera_image(self, camera):
+        """One camera's current RGB frame (H, W, 3) uint8, as rendered (no image perturbation)."""
+        return self._render_camera(camera, masks=False)[0]
 
     def solve_ik(self, pos, yaw, q_init, iters=8, damping=0.03):
         """Damped-least-squares IK on the TCP position and orientation Rz(yaw) R_home,
@@ -837,6 +858,7 @@ class Expert:
         self.env, self.noise = env, noise
         self.rng = rng or np.random.default_rng(0)
         self.stage = 0
+        self.memo = {}  # what a phase fixes when it starts (a rise's goal, the pull's end, the peg's turn in hand)
         self.plan = getattr(self, f"_plan_{env.task}")()
         self.fumble, self.fumble_stage = (self._plan_fumble() if fumble and env.task in FUMBLE_TASKS else []), 0
         self.fumble_missed = None  # set when the fumble ends: did the gripper close on nothing?
@@ -866,12 +888,17 @@ class Expert:
 
     def _rise(self, dz):
         """Goal dz above where the gripper is when the phase starts."""
-        start = {}
+        key = object()
 
         def goal():
-            start.setdefault("pose", (self.env.target_pos + [0, 0, dz], self.env.target_yaw))
-            return start["pose"]
+            return self._once(key, lambda: (self.env.target_pos + [0, 0, dz], self.env.target_yaw))
         return goal
+
+    def _once(self, key, value):
+        """value() the first time `key` is asked for, the same answer after."""
+        if key not in self.memo:
+            self.memo[key] = value()
+        return self.memo[key]
 
     def _plan_pick_place(self):
         e = self.env
@@ -899,11 +926,9 @@ class Expert:
         yaw = self._grasp_yaw(cab_yaw, math.pi)  # close the fingers along the pull, across the bar
         out_dir = -np.array([math.cos(cab_yaw), math.sin(cab_yaw)])  # the drawer slides out along the cabinet's -x
         handle = lambda: e.data.geom_xpos[e.model.geom("handle").id].copy()
-        pulled = {}
 
         def out():  # 13 cm out of the cabinet from where the handle was grasped
-            pulled.setdefault("xy", handle()[:2] + 0.13 * out_dir)
-            return np.r_[pulled["xy"], handle()[2]], yaw
+            return np.r_[self._once("pull", lambda: handle()[:2] + 0.13 * out_dir), handle()[2]], yaw
         # Half-open on the way down: fully open, a finger would land on the cabinet's top.
         return [self._move(lambda: (handle(), yaw), -0.1), self._grip(1, lambda: self.env.gripper_opening < 0.02),
                 self._move(out, 1, lift=0.0)]
@@ -911,15 +936,15 @@ class Expert:
     def _plan_insert(self):
         e = self.env
         hole = lambda: e.model.body_pos[e.model.body("fixture").id][:2].copy()
-        grip_z, in_hand = 2 * PEG_HALF - 0.01, {}  # the pads' lower ends clear the fixture when released
+        grip_z = 2 * PEG_HALF - 0.01  # the pads' lower ends clear the fixture when released
 
         def over_hole():
             # The peg turns with the gripper: align its faces to the hole's (yaw 0, period
             # 90 deg), and aim the peg, not the TCP, at the hole (offset measured live).
             peg, peg_yaw = e.body_pose("peg")
-            in_hand.setdefault("yaw", _wrap(peg_yaw - e.tcp_yaw, math.pi / 2))
+            in_hand = self._once("peg_in_hand", lambda: _wrap(peg_yaw - e.tcp_yaw, math.pi / 2))
             tcp = e.tcp_pos
-            return np.r_[hole() + (tcp[:2] - peg[:2]), grip_z + 0.004], _wrap(-in_hand["yaw"], math.pi / 2)
+            return np.r_[hole() + (tcp[:2] - peg[:2]), grip_z + 0.004], _wrap(-in_hand, math.pi / 2)
         # A steep funnel: the peg enters the 38 mm hole only once within 3 mm of its axis.
         return self._pick("peg", 0.03, grip_z) + self._place(over_hole, 0.03, lift=0.10, slope=6.0, tol=0.003)
 
@@ -968,6 +993,24 @@ class Expert:
         a, self.stage = self._follow(self.plan, self.stage)
         return a
 
+    def track(self):
+        """Follow a state that another controller (a policy) drives: the expert's phase
+        advances as act()'s does, and a move also ends where the driver already did what
+        the next phase does (closed or opened the gripper short of the expert's tolerance),
+        so the plan stays in step with the scene. Call once per step, before it."""
+        self.act()
+        nxt = self.plan[self.stage + 1] if self.stage + 1 < len(self.plan) else None
+        if self.plan[min(self.stage, len(self.plan) - 1)][0] == "move" and nxt is not None and nxt[0] == "grip" \
+                and np.sign(self.env.gripper_command) == np.sign(nxt[1]):
+            self.stage += 1
+
+    def snapshot(self):
+        return self.stage, self.fumble_stage, dict(self.memo)
+
+    def restore(self, snap):
+        self.stage, self.fumble_stage, memo = snap
+        self.memo = dict(memo)
+
     def _follow(self, plan, stage):
         """The action of phase `stage` of `plan`, advancing past finished phases.
         Returns (action, stage)."""
@@ -997,6 +1040,23 @@ class Expert:
         else:  # plan finished: hold still, open
             a[4] = -1
         return np.clip(a, -1, 1).astype(np.float32), stage
+
+
+def expert_future(env, expert, horizon, stride):
+    """The scripted expert's noise-free future from the current state: base-camera
+    frames o_t, o_{t+stride}, ..., o_{t+horizon} ((horizon/stride + 1, H, W, 3) uint8,
+    no perturbation), with the simulator and the expert put back as they were. It is
+    what a policy's latent actions would encode if it acted as the expert would from
+    here: the oracle row of Table 3."""
+    env_snap, expert_snap = env.snapshot(), expert.snapshot()
+    frames = [env.camera_image("base")]
+    for k in range(1, horizon + 1):
+        env.advance(expert.act())
+        if k % stride == 0:
+            frames.append(env.camera_image("base"))
+    env.restore(env_snap)
+    expert.restore(expert_snap)
+    return np.stack(frames)
 
 
 def run_expert(env, seed, noise=0.0, record=False, fumble=0.0):

@@ -23,6 +23,13 @@ Joint-WAM (where present) give the yardstick of the same samples. How well the l
 expert foresees the future: `code_imagined`, the share of imagined tokens whose
 nearest code is the true future's, beside `code_majority` (each token position's most
 common code, which needs no o_t) and `code_shuffled` (another sample's codes: chance).
+
+The flow-matching losses per flow-time bin (Eq. (3), on the same held-out samples)
+say where along tau the intention is learned and used: `latent` at tau_lat = tau_act =
+tau (as inference runs them), and the action loss at tau_act = tau with the true
+latents noised to the same tau (`action`), given clean (`action_clean`, tau_lat = 0)
+and replaced by pure noise (`action_noise`, tau_lat = 1). Where `action_clean` is
+no lower than `action_noise`, the action expert has not learned to read latents.
 """
 import argparse
 import os
@@ -88,6 +95,30 @@ def lawa_actions(model, cache, variant, latent, generator):
             v = velocity({"latent": y_l, "action": y_a}, {"latent": zeros, "action": tau})
         y_a = y_a - v["action"] / S
     return y_a, (y_l if variant in ("imagined", "sequential") else None)
+
+
+TAU_BINS = (0.1, 0.3, 0.5, 0.7, 0.9)  # flow times at which tau_bin_losses evaluates Eq. (3)
+
+
+@torch.no_grad()
+def tau_bin_losses(model, cache, latent, action, generator):
+    """{tau: {latent, action, action_clean, action_noise}}: Eq. (3)'s mean squared
+    velocity error per branch at fixed flow times. latent: the normalised true
+    latents (B, F*L, d_q); action: the expert's chunks (B, H, A)."""
+    B, out = latent.shape[0], {}
+    mse = lambda v, target: float(((v - target) ** 2).mean())
+    for tau in TAU_BINS:
+        eps_l = torch.randn(latent.shape, generator=generator)
+        eps_a = torch.randn(action.shape, generator=generator)
+        y_l, y_a = (1 - tau) * latent + tau * eps_l, (1 - tau) * action + tau * eps_a  # y_tau, Eq. (3)
+        t = torch.full((B,), tau)
+        v = model.denoise_step({"latent": y_l, "action": y_a}, cache, {"latent": t, "action": t})[0]
+        row = {"latent": mse(v["latent"], eps_l - latent), "action": mse(v["action"], eps_a - action)}
+        for name, y, t_l in (("action_clean", latent, torch.zeros(B)), ("action_noise", eps_l, torch.ones(B))):
+            v = model.denoise_step({"latent": y, "action": y_a}, cache, {"latent": t_l, "action": t})[0]
+            row[name] = mse(v["action"], eps_a - action)
+        out[tau] = row
+    return out
 
 
 def batch_inputs(model, eps, picks):
@@ -163,13 +194,15 @@ def latent_use(runs, tasks, episodes, samples=3, tokenizer_ckpt=""):
         # most common code of each token position (what a latent expert ignoring o_t can reach).
         row["code_shuffled"] = code_accuracy(lawa, tokenizer, shuffled, codes)
         row["code_majority"] = majority_accuracy(codes)
+        full = torch.as_tensor(np.stack([eps[e]["action"][t:t + lawa.cfg.horizon] for e, t in picks])).float()
+        row["tau_bins"] = tau_bin_losses(lawa, cache, oracle, full, torch.Generator().manual_seed(0))
         res[task] = row
-        print(task, {k: round(x, 4) for k, x in row.items()}, file=sys.stderr, flush=True)
+        print(task, {k: round(x, 4) for k, x in row.items() if k != "tau_bins"}, file=sys.stderr, flush=True)
     return res
 
 
 def markdown(res):
-    cols = [c for c in next(iter(res.values())) if c != "samples"]
+    cols = [c for c in next(iter(res.values())) if c not in ("samples", "tau_bins")]
     lines = ["| task | samples | " + " | ".join(cols) + " |", "|---" * (len(cols) + 2) + "|"]
     for task, row in res.items():
         lines.append(f"| {task} | {row['samples']} | " + " | ".join(f"{row[c]:.4f}" for c in cols) + " |")
@@ -177,7 +210,19 @@ def markdown(res):
                                "actions (held-out layouts). code_imagined: share of imagined latent tokens whose "
                                "nearest code is the true future's; code_shuffled: the same for another sample's "
                                "true codes (chance); code_majority: always each token position's most common "
-                               "code.\n")
+                               "code.\n") + tau_markdown(res)
+
+
+def tau_markdown(res):
+    """The tau-bin losses, averaged over tasks (each task weighted equally)."""
+    keys = ("latent", "action", "action_clean", "action_noise")
+    lines = ["\n| tau | " + " | ".join(keys) + " |", "|---" * (len(keys) + 1) + "|"]
+    for tau in TAU_BINS:
+        vals = [np.mean([row["tau_bins"][tau][k] for row in res.values()]) for k in keys]
+        lines.append(f"| {tau:.1f} | " + " | ".join(f"{v:.4f}" for v in vals) + " |")
+    return "\n".join(lines) + ("\n\nEq. (3)'s velocity error per flow time, mean over tasks: latent and action at "
+                               "tau_lat = tau_act = tau; action_clean: the true latents given clean; action_noise: "
+                               "pure noise in their place.\n")
 
 
 def main(argv=None):

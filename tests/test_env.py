@@ -322,3 +322,44 @@ def test_layouts_command_json():
     assert {t: r["dims"] for t, r in out.items()} == {"pick_place": 8, "tower": 9, "drawer": 3, "insert": 5}
     for r in out.values():  # 20 demo layouts leave held-out ones centimetres away, never on top of one
         assert 0.005 < r["held_out_to_train"] < 0.3
+
+
+def test_expert_future_is_the_experts_continuation_and_leaves_the_env_as_it_was():
+    """Table 3's oracle: expert_future from any state is the frames the expert then
+    makes (base camera, every stride-th step), and the look-ahead changes nothing: an
+    episode with it is bit-equal to its twin without."""
+    env, twin = xarm_env.make_env("insert", masks=False), xarm_env.make_env("insert", masks=False)
+    env.reset(seed=xarm_env.EVAL_SEED_OFFSET + 3)
+    twin.reset(seed=xarm_env.EVAL_SEED_OFFSET + 3)
+    expert, shadow, twin_expert = xarm_env.Expert(env), xarm_env.Expert(env), xarm_env.Expert(twin)
+    frames, futures = [env.camera_image("base")], {}
+    for t in range(24):
+        if t % 8 == 0:
+            futures[t] = xarm_env.expert_future(env, shadow, 8, 2)
+        shadow.track()
+        obs, *_ = env.step(expert.act())
+        frames.append(obs["base"])
+        obs_twin, *_ = twin.step(twin_expert.act())
+        assert np.array_equal(obs["base"], obs_twin["base"]) and np.array_equal(obs["state"], obs_twin["state"])
+    for t, future in futures.items():
+        assert future.shape == (5, 64, 64, 3)
+        assert np.array_equal(future, np.stack(frames[t:t + 9:2]))
+    env.close()
+    twin.close()
+
+
+def test_a_tracking_expert_follows_a_grasp_closed_early():
+    """Expert.track: when the driver closes the gripper short of the expert's tolerance,
+    the plan moves on to its grasp (a move that only act() ran would wait for the pose)."""
+    env = xarm_env.make_env("pick_place", masks=False)
+    env.reset(seed=xarm_env.EVAL_SEED_OFFSET)
+    driver, shadow = xarm_env.Expert(env), xarm_env.Expert(env)
+    for _ in range(4):  # on the way to the block, far from the grasp pose
+        shadow.track()
+        env.step(driver.act())
+    assert shadow.stage == 0 and driver.stage == 0
+    shadow.track()
+    env.step(np.r_[driver.act()[:4], 1.0])  # the driver closes here
+    shadow.track()
+    assert shadow.stage == 1 and shadow.plan[1][0] == "grip" and driver.stage == 0
+    env.close()

@@ -107,10 +107,15 @@ def test_perturb_and_interventions(tiny_runs, tmp_path):
                    "fast,lawa", "--perturb", "camera,language", "--json", "--out", str(tmp_path))
     res = _last_json(p)
     assert set(res["lawa"]) == {"camera", "language", "total"}
-    for kind in ("gaussian", "shuffle"):
-        p = run_script("evaluate.py", "--runs", str(tiny_runs), "--episodes", "1", "--tasks", "drawer",
-                       "--latent-intervention", kind, "--json", "--out", str(tmp_path))
-        assert set(_last_json(p)) == {"unperturbed", kind}
+    p = run_script("evaluate.py", "--runs", str(tiny_runs), "--episodes", "2", "--tasks", "drawer",
+                   "--latent-intervention", "all", "--json", "--out", str(tmp_path))
+    assert set(_last_json(p)) == {"unperturbed", "gaussian", "shuffle", "oracle"}
+    info = json.load(open(tmp_path / "intervention_gaussian_shuffle_oracle_info.json"))
+    rows = {(r["intervention"], r["seed"]) for r in info["per_episode"]}
+    assert rows == {(k, xarm_env.EVAL_SEED_OFFSET + i) for k in ("unperturbed", "gaussian", "shuffle", "oracle")
+                    for i in range(2)}
+    p = run_script("evaluate.py", "--runs", str(tiny_runs), "--latent-intervention", "gaussian,sideways", check=False)
+    assert p.returncode == 2 and "unknown latent intervention 'sideways'" in p.stderr
 
 
 def test_imagine_and_tokenizer(tiny_runs, tiny_data, tmp_path):

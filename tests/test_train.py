@@ -12,6 +12,7 @@ import pytest
 import torch
 
 import train
+import wam
 from conftest import ROOT, run_script
 
 
@@ -117,6 +118,7 @@ def test_torchrun_two_cpu_processes(tiny_data, tiny_runs, tmp_path):
     (["--stage", "everything"], "unknown --stage"),
     (["--lr=-1"], "--lr must be >= 0"),
     (["--tau-shift", "0"], "--tau-shift must be > 0"),
+    (["--tau-shift-latent=-1"], "--tau-shift-latent must be >= 0"),
     (["--codebook-size", "1"], "--codebook-size must be >= 2"),
 ])
 def test_bad_options_fail_with_one_clear_line(args, message):
@@ -164,6 +166,15 @@ def test_equals_syntax_and_data_fraction():
     eps = [{"task": np.array([t])} for t in ["a"] * 10 + ["b"] * 20]
     picked = train.select_demos(eps, 0.1)
     assert [str(e["task"][0]) for e in picked] == ["a"] + ["b"] * 2
+
+
+def test_flow_time_shifts_reach_their_branches():
+    """--tau-shift sets the action branch's shift, --tau-shift-latent the latent one's
+    (0: the action's); the video branch keeps its own."""
+    _, w = train.model_configs(train.parse_config(["--tau-shift-latent", "1"]), [])
+    assert (w.tau_shift_latent, w.tau_shift_action, w.tau_shift_video) == (1.0, 10.0, wam.WAMConfig.tau_shift_video)
+    _, w = train.model_configs(train.parse_config(["--tau-shift", "3"]), [])
+    assert (w.tau_shift_latent, w.tau_shift_action) == (3.0, 3.0)
 
 
 def test_codebook_size_reaches_the_tokenizer_and_names_its_run():

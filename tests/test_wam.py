@@ -130,6 +130,33 @@ def test_predict_action_chunk_api_and_hooks():
         m.predict_action_chunk(dict(obs, base=np.zeros((32, 32, 3), np.uint8)), "open the drawer")
 
 
+def test_a_given_latent_is_shown_clean_and_steers_the_actions(monkeypatch):
+    """Table 3's oracle: sample(latent=l) shows l, normalised, at tau_lat = 0 at every
+    step, never denoises it, and returns it; another l gives other actions."""
+    m = model("lawa")
+    images, words, state = inputs()
+    shape = (2, m.cfg.video_frames, m.cfg.latent_tokens, m.cfg.code_dim)
+    l1, l2 = torch.randn(shape, generator=torch.Generator().manual_seed(1)), torch.randn(shape)
+    seen, step = [], m.denoise_step
+
+    def spy(y, cache, tau, *a):
+        seen.append((y["latent"].clone(), {b: t.clone() for b, t in tau.items()}))
+        return step(y, cache, tau, *a)
+    monkeypatch.setattr(m, "denoise_step", spy)
+    out = m.sample(images, words, state, generator=torch.Generator().manual_seed(0), latent=l1)
+    shown = ((l1 - m.latent_mean) / m.latent_std).flatten(1, 2)
+    assert len(seen) == m.cfg.denoise_steps
+    assert all(torch.equal(y, shown) and torch.equal(t["latent"], torch.zeros(2)) for y, t in seen)
+    assert [float(t["action"][0]) for _, t in seen] == pytest.approx([1 - i / m.cfg.denoise_steps
+                                                                      for i in range(m.cfg.denoise_steps)])
+    assert torch.allclose(out["latent"], l1, atol=1e-5)
+    other = m.sample(images, words, state, generator=torch.Generator().manual_seed(0), latent=l2)["action"]
+    again = m.sample(images, words, state, generator=torch.Generator().manual_seed(0), latent=l1)["action"]
+    assert torch.equal(again, out["action"]) and not torch.allclose(other, out["action"], atol=1e-4)
+    with pytest.raises(ValueError, match="latent expert"):
+        model("fast").sample(images, words, state, latent=l1)
+
+
 def test_flow_matching_recovers_a_bimodal_action_distribution():
     """Actions are +0.5 or -0.5 (all dims) with equal probability for the same
     observation: flow matching must produce both modes, not their mean."""

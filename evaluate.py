@@ -5,17 +5,14 @@ and Figure 4, numbered as in the paper), side by side for fast / joint / lawa.
                                                    #   and where each first grasp went
   python evaluate.py --split test --episodes 50    # the same on the test seeds (final tables only)
   python evaluate.py --perturb all                 # Table 2: zero-shot robustness
-  python evaluate.py --latent-intervention gaussian   # Table 3 (or: shuffle)
+  python evaluate.py --latent-intervention all     # Table 3: Gaussian, shuffle, oracle
   python evaluate.py --latency                     # Table 5: per-chunk latency, interleaved
   python evaluate.py --imagine                     # Figure 4 attention + imagined intentions
   python evaluate.py --compare A.json@mode=lawa B.json@mode=fast   # paired difference, same episodes
-  python evaluate.py --tokenizer                   # tokenizer metrics, action probe (experiments/tokenizer_probe.py)
-  python evaluate.py --heading                     # first-chunk heading (experiments/heading.py)
 
 Outputs go to runs/eval/ (eval_info.json, results.md, success.png, videos/).
-experiments/study.py trains and runs all of the above (`python evaluate.py --study`
-is an alias of it); `--tokenizer` and `--heading` run experiments/tokenizer_probe.py and
-experiments/heading.py, diagnostics beside the paper's tables.
+experiments/ holds the study (every table, trained and evaluated) and diagnostics
+beside the paper's tables; they import this file, never the other way round.
 """
 import argparse
 import json
@@ -28,6 +25,8 @@ import warnings
 import numpy as np
 import torch
 
+import experts
+import files
 import train
 import wam
 import xarm_env
@@ -35,7 +34,7 @@ import xarm_env
 DEFAULT_EPISODES = 20  # per mode and task
 NUM_ENVS = 50          # episodes side by side (--num-envs): the fastest of 8, 16, 25, 50 here
 WORKERS = 2            # processes stepping the environments (--workers): 2 beat 0 and 4 here (2 cores)
-EXEC_STEPS = 2         # actions executed per predicted chunk of 8 (receding horizon; at 4 one LAWA's insert fell 66% -> 36%)
+EXEC_STEPS = 2         # actions executed per predicted chunk of 8 (receding horizon: re-plan often, for the fine tasks)
 
 
 # ----------------------------------------------------------------------------
@@ -125,7 +124,7 @@ def load_side(spec):
     for path in [p for p in paths.split(",") if p]:
         if not os.path.exists(path):
             raise FileNotFoundError(f"--compare: no result file {path}")
-        info = train.read_json(path)
+        info = files.read_json(path)
         recs = [r for r in info.get("per_episode", []) if all(str(r.get(k)) == v for k, v in cond.items())]
         if not recs:
             raise ValueError(f"--compare: no episodes in {path} match {cond or 'the file'}")
@@ -186,10 +185,10 @@ def _env_command(envs, options, slot, cmd):
         envs[slot, task] = [xarm_env.make_env(task, masks=False, **options), None]
     env, expert = envs[slot, task]
     if kind == "future":  # the expert's noise-free continuation from here; the env is left as it was
-        return {"future": xarm_env.expert_future(env, expert, *arg)}
+        return {"future": experts.expert_future(env, expert, *arg)}
     if kind == "reset":
         obs, _ = env.reset(seed=arg)
-        envs[slot, task][1] = xarm_env.Expert(env)  # its plan reads the new layout
+        envs[slot, task][1] = experts.Expert(env)  # its plan reads the new layout
         success, unstable, truncated = False, False, False
     else:
         expert.track()
@@ -431,7 +430,7 @@ def write_video(path, frames, fps=10, scale=4):
     """mp4 (mp4v) that OpenCV reads back, written atomically."""
     import cv2
     h, w = frames[0].shape[:2]
-    with xarm_env.atomic_path(path) as tmp:
+    with files.atomic_path(path) as tmp:
         vw = cv2.VideoWriter(tmp, cv2.VideoWriter_fourcc(*"mp4v"), fps, (w * scale, h * scale))
         for f in frames:
             vw.write(cv2.resize(f, (w * scale, h * scale), interpolation=cv2.INTER_NEAREST)[..., ::-1])
@@ -446,7 +445,7 @@ def write_stills(path, frames, n=6, scale=2):
     gap = np.full((frames[0].shape[0], 2, 3), 255, np.uint8)  # a white line between frames
     strip = np.concatenate([x for i in pick for x in (frames[i], gap)][:-1], 1)
     strip = cv2.resize(strip, (strip.shape[1] * scale, strip.shape[0] * scale), interpolation=cv2.INTER_NEAREST)
-    with xarm_env.atomic_path(path) as tmp:
+    with files.atomic_path(path) as tmp:
         cv2.imwrite(tmp, strip[..., ::-1])
 
 
@@ -585,7 +584,7 @@ def bar_chart(agg, path):
         ax.bar(x, v, w, yerr=[lo, hi], capsize=2, label=mode)
     ax.set_xticks(np.arange(len(tasks)) + w * (len(agg) - 1) / 2, tasks)
     ax.set_ylabel("success (%)"), ax.set_ylim(0, 105), ax.legend(), ax.grid(axis="y", alpha=0.3)
-    train.save_figure(fig, path)
+    files.save_figure(fig, path)
 
 
 # ----------------------------------------------------------------------------
@@ -750,7 +749,7 @@ def attention_maps(models, out_dir, tasks, seed):
         img = np.concatenate(tiles, 0)
         img = cv2.resize(img, (img.shape[1] * 3, img.shape[0] * 3), interpolation=cv2.INTER_NEAREST)
         path = os.path.join(out_dir, "attention.png")
-        with xarm_env.atomic_path(path) as tmp:
+        with files.atomic_path(path) as tmp:
             cv2.imwrite(tmp, img[..., ::-1])
         written.append(path)
     return written
@@ -759,11 +758,6 @@ def attention_maps(models, out_dir, tasks, seed):
 # ----------------------------------------------------------------------------
 # Command line: one function per table, chosen by the flag that names it
 # ----------------------------------------------------------------------------
-def tokenizer_table(a, out):
-    from experiments import tokenizer_probe
-    return tokenizer_probe.tokenizer_table(a.tokenizer_ckpt or os.path.join(a.runs, "tokenizer", "ckpt.pt"), a.data, out)
-
-
 def table5(a, out):
     """Table 5: per-chunk latency at batch 1 and at --latency-batch (the evaluation's
     batch, --num-envs), eager (and compiled with --compile)."""
@@ -796,13 +790,8 @@ def table5(a, out):
             print(f"| {key}: GFLOP per chunk | {r['fast_gflop']:.3f} | {r['joint_gflop']:.3f} | {r['lawa_gflop']:.3f} | "
                   f"{r['lawa_gflop'] / r['joint_gflop']:.3f} | {r['lawa_gflop'] / r['fast_gflop']:.3f} | | |")
     print("weights: " + ", ".join(f"{m} {s}" for m, s in source.items()))
-    train.write_json(os.path.join(out, "latency.json"), res)
+    files.write_json(os.path.join(out, "latency.json"), res)
     return res
-
-
-def heading_table(a, out):
-    from experiments import heading
-    return heading.heading_table(find_policies(a.runs, a.modes), a.tasks, a.episodes, a.seed, out)
 
 
 def figure4(a, out):
@@ -810,7 +799,7 @@ def figure4(a, out):
     models = find_policies(a.runs, a.modes)
     written = []
     if "lawa" in models:
-        tokenizer = train.load_tokenizer(train.load_checkpoint(os.path.join(a.runs, "lawa", "ckpt.pt"))["tokenizer"])
+        tokenizer = train.load_tokenizer(files.load_checkpoint(os.path.join(a.runs, "lawa", "ckpt.pt"))["tokenizer"])
         written += imagined_intentions(models["lawa"], tokenizer, os.path.join(out, "imagine"), a.tasks, a.seed)
     written += attention_maps(models, os.path.join(out, "imagine"), a.tasks, a.seed)
     for path in written:
@@ -828,7 +817,7 @@ def table3(a, out):
     hooks = latent_hooks(lawa["lawa"].cfg, a.sigma)
     records, summary, oracle = [], {}, None
     if "oracle" in a.latent_intervention:
-        tokenizer = train.load_tokenizer(train.load_checkpoint(lawa["lawa"].source["path"])["tokenizer"])
+        tokenizer = train.load_tokenizer(files.load_checkpoint(lawa["lawa"].source["path"])["tokenizer"])
         oracle = oracle_latents(tokenizer)
     for name in ["unperturbed"] + a.latent_intervention:
         recs = evaluate_success(lawa, a.tasks, a.episodes, a.seed, latent_hook=hooks.get(name), desc=f"lawa {name}",
@@ -877,7 +866,7 @@ def table1(a, out):
 def compare_table(a, out):
     """Paired comparison of two result files (or one per training seed on each side)."""
     res = compare(*a.compare, n_boot=a.bootstrap)
-    train.write_json(os.path.join(out, "compare.json"), res)
+    files.write_json(os.path.join(out, "compare.json"), res)
     return {"over_seeds": res["over_seeds"]}
 
 
@@ -896,14 +885,14 @@ def write_rollouts(a, out, name, records, summary, md, models):
             "checkpoints": {m: model.source for m, model in models.items()},
             "wall_s": round(time.time() - a.start, 1), "timing": {k: round(v, 2) for k, v in a.timing.items()},
             "torch": torch.__version__, "command": " ".join(sys.argv)}
-    train.write_json(os.path.join(out, f"{name}_info.json"), info)
-    train.write_text(os.path.join(out, "results.md" if name == "eval" else f"{name}_results.md"), md + "\n")
+    files.write_json(os.path.join(out, f"{name}_info.json"), info)
+    files.write_text(os.path.join(out, "results.md" if name == "eval" else f"{name}_results.md"), md + "\n")
     return summary
 
 
 # The flag that selects each table (checked in this order); none of them: Table 1.
-COMMANDS = (("compare", compare_table), ("tokenizer", tokenizer_table), ("latency", table5),
-            ("heading", heading_table), ("imagine", figure4), ("latent_intervention", table3), ("perturb", table2))
+COMMANDS = (("compare", compare_table), ("latency", table5),
+            ("imagine", figure4), ("latent_intervention", table3), ("perturb", table2))
 
 
 def main(argv=None):
@@ -938,22 +927,11 @@ def main(argv=None):
                    "the expert's true future latents)")
     p.add_argument("--sigma", type=float, default=1.0, help="std of the Gaussian latent intervention")
     p.add_argument("--imagine", action="store_true", help="Figure 4: attention maps; LAWA's imagined intentions decoded")
-    p.add_argument("--tokenizer", action="store_true", help="held-out tokenizer metrics and the action probe")
-    p.add_argument("--tokenizer-ckpt", default="", help="tokenizer checkpoint (default <runs>/tokenizer/ckpt.pt)")
-    p.add_argument("--data", default="data", help="data root (for --tokenizer)")
-    p.add_argument("--heading", action="store_true", help="first-chunk heading agreement with the expert, "
-                   "on --episodes held-out and as many training seeds")
     p.add_argument("--videos", type=int, default=1, help="rollout videos per mode and task")
     p.add_argument("--exec-steps", type=int, default=EXEC_STEPS, help="actions executed per predicted chunk")
-    p.add_argument("--study", action="store_true", help="alias of python experiments/study.py (every comparison of the paper, "
-                   "trained and evaluated into --out, default results/)")
-    p.add_argument("--study-budget", default="default", help="with --study: experiments/study.py's --budget")
     p.add_argument("--json", action="store_true", help="print a JSON summary as the last line")
     a = p.parse_args(argv)
     a.start, a.timing = time.time(), {}  # wall clock and its split, for eval_info.json
-    if a.study:
-        from experiments import study
-        return study.main(["--budget", a.study_budget, "--out", a.out or "results", "--data", a.data])
     a.modes = [m for m in a.modes.split(",") if m]
     a.tasks = [t for t in a.tasks.split(",") if t]
     a.perturb = list(xarm_env.PERTURBATIONS) if a.perturb == "all" else [x for x in a.perturb.split(",") if x]

@@ -25,6 +25,9 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+import egocentric
+import experts
+import files
 import tokenizer as tok
 import wam
 import xarm_env
@@ -37,7 +40,7 @@ class TrainConfig:
     mode: str = "lawa"              # policy mode: fast | joint | lawa
     preset: str = "default"         # default (CPU budget of the README) | tiny (tests)
     steps: int = 0                  # training steps; 0 = the stage's default for the preset
-    batch_size: int = 32            # clips (tokenizer/video) or samples (policy) per step
+    batch_size: int = 0             # clips (tokenizer/video) or samples (policy) per step; 0 = the stage's DEFAULT_BATCH
     lr: float = 0.0                 # AdamW peak learning rate (cosine decay, warm-up); 0 = the stage's DEFAULT_LR
     seed: int = 0                   # seeds weights, sampling and noise
     device: str = "cpu"             # cpu | cuda
@@ -75,23 +78,31 @@ class TrainConfig:
     stop_after: int = 0             # stop (checkpointed, resumable) once this step is reached; 0 = never
 
 
-# 600 tokenizer steps keep `train.py --mode lawa` near 30 min on 2 cores (29:01 on a fresh clone);
-# 1200 kept more of the arm's motion in the codes (action probe 0.620 against 0.533) but not
-# measurably more LAWA success (72.0 against 70.8 over three seeds, inside the seed spread).
+# Sized for `train.py --mode lawa` within about 30 min on 2 cores; more tokenizer steps keep
+# more of the arm's motion in the codes, not measurably more LAWA success (results/EXPERIMENTS.md).
 DEFAULT_STEPS = {"default": {"tokenizer": 600, "video": 500, "policy": 2500},
                  "tiny": {"tokenizer": 6, "video": 4, "policy": 6}}
-# With the residual keypoint stem the policy fits faster at 1e-3 than at 3e-4 (one
-# task, 1500 steps: the block lifted in 70% of episodes against 35%).
+# With the residual keypoint stem the policy fits faster at 1e-3 than at 3e-4.
 DEFAULT_LR = {"tokenizer": 1e-3, "video": 1e-3, "policy": 1e-3}
+
+
+# The tokenizer's clips are 5 frames through an encoder and a decoder: 16 keep its
+# 600 steps within the budget.
+DEFAULT_BATCH = {"default": {"tokenizer": 16, "video": 32, "policy": 32},
+                 "tiny": {"tokenizer": 4, "video": 4, "policy": 4}}
 
 
 def stage_lr(cfg):
     return cfg.lr or DEFAULT_LR[cfg.stage]
 
 
+def batch_size(cfg):
+    return cfg.batch_size or DEFAULT_BATCH[cfg.preset][cfg.stage]
+
+
 def resolved(cfg, steps):
-    """The run's config as it runs (for config.json): --steps 0 and --lr 0 replaced by the stage's defaults."""
-    return asdict(dataclasses.replace(cfg, steps=steps, lr=stage_lr(cfg)))
+    """The run's config as it runs (for config.json): --steps, --lr and --batch-size 0 replaced by the stage's defaults."""
+    return asdict(dataclasses.replace(cfg, steps=steps, lr=stage_lr(cfg), batch_size=batch_size(cfg)))
 
 
 def instruction_vocabulary():
@@ -145,47 +156,6 @@ def run_dir(cfg):
 # ----------------------------------------------------------------------------
 # Checkpoints, logging, signals
 # ----------------------------------------------------------------------------
-def save_atomic(obj, path):
-    with xarm_env.atomic_path(path) as tmp:
-        torch.save(obj, tmp)
-
-
-def load_checkpoint(path):
-    """A checkpoint written by this file; one clear error if missing or corrupt."""
-    if not os.path.exists(path):
-        raise FileNotFoundError(f"checkpoint not found: {path}")
-    try:
-        return torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:
-        reason = (str(e).strip().splitlines() or [type(e).__name__])[0]
-        raise ValueError(f"corrupt or unreadable checkpoint {path}: {reason}") from None
-
-
-def read_json(path):
-    with open(path) as f:
-        return json.load(f)
-
-
-def write_json(path, obj):
-    if torch.distributed.is_initialized() and torch.distributed.get_rank() != 0:
-        return  # one writer per run
-    write_text(path, json.dumps(obj, indent=2))
-
-
-def write_text(path, text):
-    with xarm_env.atomic_path(path) as tmp, open(tmp, "w") as f:
-        f.write(text)
-
-
-def save_figure(fig, path):
-    """A matplotlib figure as PNG, atomically; the figure is closed."""
-    import matplotlib.pyplot as plt
-    fig.tight_layout()
-    with xarm_env.atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-
-
 class Interrupted(Exception):
     """Training stopped early (signal or --stop-after) with a checkpoint to resume from."""
 
@@ -226,7 +196,7 @@ def plot_losses(metrics_path, png_path, keys):
         if pts:
             ax.plot(*zip(*pts), label=k)
     ax.set_xlabel("step"), ax.set_ylabel("loss"), ax.set_yscale("log"), ax.legend(), ax.grid(alpha=0.3)
-    save_figure(fig, png_path)
+    files.save_figure(fig, png_path)
 
 
 def ddp_setup(cfg):
@@ -261,7 +231,7 @@ class Trainer:
         self.ckpt = os.path.join(out, "ckpt.pt")
         self.metrics = os.path.join(out, "metrics.jsonl")
         if cfg.resume and os.path.exists(self.ckpt):
-            state = load_checkpoint(self.ckpt)
+            state = files.load_checkpoint(self.ckpt)
             model.load_state_dict(state["model"])
             self.opt.load_state_dict(state["optimizer"])
             if ema is not None and "ema" in state:
@@ -275,7 +245,7 @@ class Trainer:
         """Drop metric rows written after the checkpoint we resume from."""
         if os.path.exists(self.metrics) and self.rank == 0:
             rows = [l for l in open(self.metrics) if json.loads(l)["step"] <= self.step]
-            write_text(self.metrics, "".join(rows))
+            files.write_text(self.metrics, "".join(rows))
 
     def save(self, done=False):
         if self.rank != 0:
@@ -284,7 +254,7 @@ class Trainer:
                  "done": done, **self.extra_state}
         if self.ema is not None:
             state["ema"] = self.ema.state_dict()
-        save_atomic(state, self.ckpt)
+        files.save_checkpoint(state, self.ckpt)
 
     def fit(self, total, batch_fn, desc, on_step=None):
         """batch_fn(step, rng) -> loss, logs. Returns True when all steps ran."""
@@ -377,13 +347,13 @@ def ensure_data(cfg):
     info_path = os.path.join(robot, "info.json")
     if not os.path.exists(info_path):
         print(f"no demos in {robot}: collecting {cfg.episodes_per_task} per task", file=sys.stderr)
-        xarm_env.collect_demos(robot, cfg.episodes_per_task)
-    elif (v := read_json(info_path).get("benchmark_version")) != xarm_env.BENCHMARK_VERSION:
+        experts.collect_demos(robot, cfg.episodes_per_task)
+    elif (v := files.read_json(info_path).get("benchmark_version")) != xarm_env.BENCHMARK_VERSION:
         raise ValueError(f"{robot} holds demos of benchmark version {v}, not {xarm_env.BENCHMARK_VERSION} "
                          f"(xarm_env.BENCHMARK_VERSION): delete {robot} and rerun to collect them again")
     if not cfg.no_ego and not os.path.exists(os.path.join(ego, "info.json")):
         print(f"no egocentric clips in {ego}: generating {cfg.ego_episodes}", file=sys.stderr)
-        xarm_env.collect_ego(ego, cfg.ego_episodes)
+        egocentric.collect_ego(ego, cfg.ego_episodes)
     if world > 1:
         torch.distributed.barrier()
     return robot, ego
@@ -400,16 +370,16 @@ def load_sources(robot_dir="data/robot", ego_dir="data/ego", video_dirs=(), spli
         n_val = max(1, int(round(len(items) * val_fraction))) if len(items) > 1 else 0
         return items[:len(items) - n_val] if split == "train" else items[len(items) - n_val:]
 
-    robot = split_eps(robot_episodes if robot_episodes is not None else xarm_env.load_dataset(robot_dir))
+    robot = split_eps(robot_episodes if robot_episodes is not None else experts.load_dataset(robot_dir))
     sources.append(tok.Source("robot", [e[f"observation.images.{camera}"] for e in robot],
                               [e[f"observation.masks.{camera}"] for e in robot], is_robot=True))
     if use_ego and ego_dir and ego_fraction > 0:
-        ego = split_eps(xarm_env.load_dataset(ego_dir))
+        ego = split_eps(experts.load_dataset(ego_dir))
         ego = ego[:max(1, int(round(len(ego) * ego_fraction)))]
         sources.append(tok.Source("ego", [e["observation.images.ego"] for e in ego],
                                   [e["observation.masks.ego"] for e in ego]))
     for d in video_dirs:
-        vids = split_eps(xarm_env.load_video_folder(d))
+        vids = split_eps(egocentric.load_video_folder(d))
         masks = [m for _, m in vids]
         sources.append(tok.Source(os.path.basename(os.path.normpath(d)), [f for f, _ in vids],
                                   masks if all(m is not None for m in masks) else None))
@@ -448,11 +418,11 @@ def train_tokenizer(cfg):
     torch.manual_seed(cfg.seed)
     model = tok.LatentActionTokenizer(tcfg).to(cfg.device)
     os.makedirs(out, exist_ok=True)
-    write_json(os.path.join(out, "config.json"), {"train": resolved(cfg, steps), "tokenizer": asdict(tcfg),
+    files.write_json(os.path.join(out, "config.json"), {"train": resolved(cfg, steps), "tokenizer": asdict(tcfg),
                                                   "sources": aligned})
     sampler = tok.ClipSampler(sources, tcfg.clip_frames, flip=True)  # half mirrored: the mask head overfits 72 ego clips less
     trainer = Trainer(cfg, model, out, extra_state={"config": asdict(tcfg), "sources": json.dumps(aligned)})
-    bs = min(cfg.batch_size, 16) if cfg.preset == "default" else 4
+    bs = batch_size(cfg)
 
     def batch_fn(step, rng):
         sampler.rng = rng
@@ -499,7 +469,7 @@ def tokenizer_preview(model, sources, path, n=6):
     grid = torch.cat([torch.cat(list(r), 2) for r in rows], 1)                       # (3, rows*H, n*W)
     img = (grid.permute(1, 2, 0).numpy() * 255).astype(np.uint8)
     img = cv2.resize(img, (img.shape[1] * 3, img.shape[0] * 3), interpolation=cv2.INTER_NEAREST)
-    with xarm_env.atomic_path(path) as tmp:
+    with files.atomic_path(path) as tmp:
         cv2.imwrite(tmp, img[..., ::-1])
 
 
@@ -515,7 +485,7 @@ def _start(sampler, si):
 def load_tokenizer(path):
     if not os.path.exists(path):
         raise FileNotFoundError(f"no tokenizer at {path}: train one with python train.py --stage tokenizer")
-    state = load_checkpoint(path)
+    state = files.load_checkpoint(path)
     if not state.get("done", False):
         raise ValueError(f"tokenizer checkpoint {path} is from an unfinished run; finish it with "
                          f"python train.py --stage tokenizer")
@@ -543,11 +513,11 @@ def train_video(cfg):
     model = wam.WorldActionModel(wcfg).to(cfg.device)
     nhwc = channels_last(model)
     os.makedirs(out, exist_ok=True)
-    write_json(os.path.join(out, "config.json"), {"train": resolved(cfg, steps), "wam": asdict(wcfg),
+    files.write_json(os.path.join(out, "config.json"), {"train": resolved(cfg, steps), "wam": asdict(wcfg),
                                                   "sources": alignment(sources)})
     sampler = tok.ClipSampler(sources, wcfg.video_frames + 1)
     trainer = Trainer(cfg, model, out, extra_state={"config": asdict(wcfg)})
-    bs = cfg.batch_size if cfg.preset == "default" else 4
+    bs = batch_size(cfg)
 
     def batch_fn(step, rng):
         sampler.rng = rng
@@ -567,7 +537,7 @@ def train_video(cfg):
 
 def load_video_expert(model, path):
     """Copy the pre-trained video expert (its blocks, inputs and outputs) into a policy."""
-    state = load_checkpoint(path)["model"]
+    state = files.load_checkpoint(path)["model"]
     own = model.state_dict()
     keep = {k: v for k, v in state.items() if (k.startswith("video_") or ".experts.video." in k
                                                or k.startswith("time_mlp.video.")) and k in own
@@ -635,10 +605,9 @@ def random_shift(x, pad, rng):
 
 def channels_last(model):
     """The observation stems' convolutions in NHWC, the layout oneDNN's CPU kernels prefer
-    (the same weights and arithmetic: a policy's weights were bit-equal to NCHW training's
-    after 100 steps here; a policy step in isolation 370 -> 343 ms, inside the machine's
-    drift in a whole run). Training only: inference keeps NCHW, whose batch invariance
-    evaluate.py relies on. Returns a function that lays a batch's images out to match."""
+    (the same weights and arithmetic as NCHW). Training only: inference keeps NCHW, whose
+    batch invariance evaluate.py relies on. Returns a function that lays a batch's
+    images out to match."""
     for stem in model.video_obs_stem.values():
         stem.to(memory_format=torch.channels_last)
     return lambda b: {k: v.contiguous(memory_format=torch.channels_last) if k in ("base", "wrist") and v is not None
@@ -681,19 +650,19 @@ def train_policy(cfg):
     out = run_dir(cfg)
     steps = cfg.steps or DEFAULT_STEPS[cfg.preset]["policy"]
     robot, _ = ensure_data(cfg)
-    episodes = select_demos(xarm_env.load_dataset(robot), cfg.data_fraction)
+    episodes = select_demos(experts.load_dataset(robot), cfg.data_fraction)
     extra = {"config": asdict(wcfg), "train": json.dumps(asdict(cfg))}
     latents = None
     if cfg.mode == "lawa":
         tpath = os.path.join(cfg.runs, tokenizer_name(cfg), "ckpt.pt")
-        if not (os.path.exists(tpath) and load_checkpoint(tpath).get("done")):
+        if not (os.path.exists(tpath) and files.load_checkpoint(tpath).get("done")):
             print(f"no finished tokenizer at {tpath}: training it first", file=sys.stderr)
             train_tokenizer(dataclasses.replace(cfg, stage="tokenizer", out="", steps=0, lr=0.0, resume=True))
         tokenizer = load_tokenizer(tpath)
         latents = latent_targets(tokenizer, episodes, wcfg)
         extra["tokenizer"] = tpath
     vpath = os.path.join(cfg.runs, video_name(cfg), "ckpt.pt")
-    if not cfg.no_video_pretrain and not (os.path.exists(vpath) and load_checkpoint(vpath).get("done")):
+    if not cfg.no_video_pretrain and not (os.path.exists(vpath) and files.load_checkpoint(vpath).get("done")):
         print(f"no finished video pre-training at {vpath}: running it first", file=sys.stderr)
         train_video(dataclasses.replace(cfg, stage="video", out="", steps=0, lr=0.0, resume=True))
     torch.manual_seed(cfg.seed)
@@ -710,13 +679,13 @@ def train_policy(cfg):
         model.latent_mean.copy_(torch.as_tensor(flat.mean(0)))
         model.latent_std.copy_(torch.as_tensor(flat.std(0) + 1e-3))
     os.makedirs(out, exist_ok=True)
-    write_json(os.path.join(out, "config.json"), {"train": resolved(cfg, steps), "wam": asdict(wcfg),
+    files.write_json(os.path.join(out, "config.json"), {"train": resolved(cfg, steps), "wam": asdict(wcfg),
                                                   "demos": len(episodes)})
     data = PolicyData(episodes, wcfg, latents)
     nhwc = channels_last(model)
     ema = EMA(model, cfg.ema)
     trainer = Trainer(cfg, model, out, extra_state=extra, ema=ema)
-    bs = cfg.batch_size if cfg.preset == "default" else 4
+    bs = batch_size(cfg)
 
     def batch_fn(step, rng):
         b = data.sample(rng, bs, cfg.augment)
@@ -734,7 +703,7 @@ def train_policy(cfg):
 
 def load_policy(path, device="cpu"):
     """A trained policy (EMA weights) from runs/<mode>/ckpt.pt."""
-    state = load_checkpoint(path)
+    state = files.load_checkpoint(path)
     try:
         wcfg = wam.WAMConfig(**state["config"])
         model = wam.WorldActionModel(wcfg)
@@ -794,6 +763,7 @@ def parse_config(argv=None):
               (cfg.preset in DEFAULT_STEPS, f"unknown --preset {cfg.preset!r}; choose default or tiny"),
               (cfg.steps >= 0, f"--steps must be >= 0, got {cfg.steps}"),
               (cfg.lr >= 0, f"--lr must be >= 0 (0 = the stage's default), got {cfg.lr}"),
+              (cfg.batch_size >= 0, f"--batch-size must be >= 0 (0 = the stage's default), got {cfg.batch_size}"),
               (cfg.tau_shift > 0, f"--tau-shift must be > 0, got {cfg.tau_shift}"),
               (cfg.tau_shift_latent >= 0, f"--tau-shift-latent must be >= 0 (0 = --tau-shift), got {cfg.tau_shift_latent}"),
               (cfg.lambda_video >= 0, f"--lambda-video must be >= 0, got {cfg.lambda_video}"),

@@ -87,7 +87,7 @@ class WAMConfig:
     lambda_action: float = 1.0
     denoise_steps: int = 10         # Euler steps at inference
     action_regression: bool = False  # diagnostic yardstick, not the paper: actions by plain MSE regression (tau = 1, eps = 0)
-    vocab: list = field(default_factory=list)  # instruction words; 0 = <null>, 1 = <unk> (no longer used: unseen words are dropped; the row stays so trained checkpoints load)
+    vocab: list = field(default_factory=list)  # instruction words; 0 = <null>, 1 = <unk> (unseen words are dropped; the row keeps checkpoints loadable)
 
     @property
     def video_frames(self):

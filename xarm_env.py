@@ -10,24 +10,19 @@ What is here, top to bottom:
     `insert`, the long-horizon Block/Laboratory -> `tower`, a three-block tower
     built in a named order, RoboCasa's drawers -> `drawer`, language-grounded
     pick-and-place -> `pick_place`); every success check rejects near misses
-    (tests/test_env.py places them through the free joints and settles them);
+    (tests/test_success_checks.py places them through the free joints and settles them);
+  * perturbations, the LIBERO-Plus analog (Table 2);
   * `XArmEnv`, a gymnasium env (10 Hz delta end-effector control solved by
     damped-least-squares IK; base + wrist cameras; manipulator masks from the
-    segmentation renderer, the simulator's stand-in for SAM 2);
-  * privileged-state scripted experts written to be imitated (funnel moves, pauses
-    only on the gripper), and demo collection (LeRobot key names) with DART labels
-    and fumbled first grasps to recover from;
-  * the "egocentric" stand-in: a floating human-like hand filmed by a moving
-    head camera at 30 fps, stored without actions (Method, "Action-free
-    Egocentric Pre-training"), plus a reader for folders of real videos;
-  * perturbations, the LIBERO-Plus analog (Table 2).
+    segmentation renderer, the simulator's stand-in for SAM 2), with snapshots of
+    its state for look-aheads;
+  * the seed ranges (demos, validation, test) and how far held-out layouts lie
+    from the demos' (`python xarm_env.py --layouts`).
 
-Run `python xarm_env.py --check --episodes 20` to test every expert and
-`python xarm_env.py --collect --episodes-per-task 200` to write demos.
+The scripted experts and their demos are in experts.py, the egocentric stand-in in
+egocentric.py.
 """
 import argparse
-import contextlib
-import glob
 import json
 import math
 import os
@@ -146,7 +141,7 @@ def forward_kinematics(q):
 # ----------------------------------------------------------------------------
 # The scene in MJCF
 # ----------------------------------------------------------------------------
-def _xyaxes(pos, target, up=(0, 0, 1)):
+def xyaxes(pos, target, up=(0, 0, 1)):
     """MuJoCo camera axes (x right, y up; it looks along -z) for a look-at."""
     f = np.asarray(target, float) - np.asarray(pos, float)
     f /= np.linalg.norm(f)
@@ -156,7 +151,7 @@ def _xyaxes(pos, target, up=(0, 0, 1)):
     return right, cam_up, f
 
 
-def _fmt(v):
+def fmt_vec(v):
     return " ".join(f"{x:.6g}" for x in np.ravel(v))
 
 
@@ -238,8 +233,8 @@ def _robot_xml():
 
 def _wrist_xyaxes():
     # In the gripper frame, z points out of the tool. Look past the fingers.
-    right, up, _ = _xyaxes((-0.075, 0, 0.07), (0.0, 0, 0.2), up=(-1, 0, 0))
-    return _fmt(np.concatenate([right, up]))
+    right, up, _ = xyaxes((-0.075, 0, 0.07), (0.0, 0, 0.2), up=(-1, 0, 0))
+    return fmt_vec(np.concatenate([right, up]))
 
 
 def _task_xml(task):
@@ -249,14 +244,14 @@ def _task_xml(task):
     if task == "pick_place":
         bodies = "".join(
             f'<body name="block_{c}" pos="0.4 {0.1 * i - 0.15} {h}"><freejoint/>'
-            f'<geom name="block_{c}" {cube} rgba="{_fmt(rgb)} 1"/></body>'
+            f'<geom name="block_{c}" {cube} rgba="{fmt_vec(rgb)} 1"/></body>'
             for i, (c, rgb) in enumerate(COLORS.items()))
         return bodies + (f'<body name="plate" pos="0.5 0 0"><geom name="plate" type="cylinder" '
                          f'size="0.06 {PLATE_TOP / 2}" pos="0 0 {PLATE_TOP / 2}" rgba="0.92 0.92 0.95 1" class="object"/></body>')
     if task == "tower":
         return "".join(
             f'<body name="block_{c}" pos="0.4 {0.1 * i - 0.1} {h}"><freejoint/>'
-            f'<geom name="block_{c}" {cube} rgba="{_fmt(COLORS[c])} 1"/></body>'
+            f'<geom name="block_{c}" {cube} rgba="{fmt_vec(COLORS[c])} 1"/></body>'
             for i, c in enumerate(TOWER))
     if task == "drawer":
         # Cabinet opening faces -x (the robot); the drawer slides out along -x. The handle
@@ -301,7 +296,7 @@ def _task_xml(task):
 
 def build_xml(task):
     """The whole MJCF for one task: robot, table, lights, cameras and objects."""
-    right, up, _ = _xyaxes(BASE_CAM_POS, BASE_CAM_TARGET)
+    right, up, _ = xyaxes(BASE_CAM_POS, BASE_CAM_TARGET)
     return f"""
 <mujoco model="xarm7_{task}">
   <compiler angle="radian" autolimits="true"/>
@@ -336,7 +331,7 @@ def build_xml(task):
           contype="0" conaffinity="0"/>
     <geom name="floor" type="plane" size="3 3 0.1" pos="0 0 -0.8" rgba="0.35 0.35 0.4 1"
           contype="0" conaffinity="0"/>
-    <camera name="base" pos="{_fmt(BASE_CAM_POS)}" xyaxes="{_fmt(np.concatenate([right, up]))}" fovy="{BASE_CAM_FOVY}"/>
+    <camera name="base" pos="{fmt_vec(BASE_CAM_POS)}" xyaxes="{fmt_vec(np.concatenate([right, up]))}" fovy="{BASE_CAM_FOVY}"/>
     <body name="robot" childclass="arm">
       {_robot_xml()}
     </body>
@@ -353,16 +348,16 @@ def build_xml(task):
 </mujoco>"""
 
 
-def _wrap(a, period=2 * math.pi):
+def wrap_angle(a, period=2 * math.pi):
     return (a + period / 2) % period - period / 2
 
 
-def _quat_yaw(q):
+def quat_yaw(q):
     w, x, y, z = q
     return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
 
-def _yaw_quat(yaw):
+def yaw_quat(yaw):
     return np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
 
 
@@ -458,7 +453,7 @@ class XArmEnv(gym.Env):
         self._arm_dadr = np.array([m.jnt_dofadr[m.joint(f"joint{i}").id] for i in range(1, 8)])
         self._finger_qadr = [m.jnt_qposadr[m.joint(n).id] for n in ("left_finger", "right_finger")]
         self._tcp = m.site("tcp").id
-        robot_bodies = {i for i in range(m.nbody) if _is_descendant(m, i, m.body("robot").id)}
+        robot_bodies = {i for i in range(m.nbody) if is_descendant(m, i, m.body("robot").id)}
         self.robot_geoms = np.array([g for g in range(m.ngeom) if m.geom_bodyid[g] in robot_bodies])
         finger_bodies = {m.body("left_finger").id, m.body("right_finger").id}
         self._finger_geoms = {g for g in range(m.ngeom) if m.geom_bodyid[g] in finger_bodies}
@@ -527,7 +522,7 @@ class XArmEnv(gym.Env):
         def set_free(body, xy, z, yaw):
             adr = m.jnt_qposadr[m.body_jntadr[m.body(body).id]]
             d.qpos[adr:adr + 3] = (xy[0], xy[1], z)
-            d.qpos[adr + 3:adr + 7] = _yaw_quat(yaw)
+            d.qpos[adr + 3:adr + 7] = yaw_quat(yaw)
 
         self.target_color = None
         if self.task == "pick_place":
@@ -550,7 +545,7 @@ class XArmEnv(gym.Env):
             x = CABINET_XY[0] + rng.uniform(-CABINET_RANGE[0], CABINET_RANGE[0])
             y = shift[1] + CABINET_XY[1] + rng.uniform(-CABINET_RANGE[1], CABINET_RANGE[1]) * spread
             m.body_pos[cab][:2] = (x, y)
-            m.body_quat[cab] = _yaw_quat(rng.uniform(-CABINET_YAW, CABINET_YAW))
+            m.body_quat[cab] = yaw_quat(rng.uniform(-CABINET_YAW, CABINET_YAW))
         elif self.task == "insert":
             pts = sample(2, 0.14)
             set_free("peg", pts[0], PEG_HALF, rng.uniform(-OBJECT_YAW, OBJECT_YAW))
@@ -558,7 +553,7 @@ class XArmEnv(gym.Env):
         mujoco.mj_forward(m, d)
 
     def set_camera_pose(self, camera, pos, target):
-        right, up, f = _xyaxes(pos, target)
+        right, up, f = xyaxes(pos, target)
         quat = np.zeros(4)
         mujoco.mju_mat2Quat(quat, np.stack([right, up, -f], axis=1).ravel())
         cid = self._cam_ids[camera]
@@ -725,7 +720,7 @@ class XArmEnv(gym.Env):
     # ---------------- privileged state and success ----------------
     def body_pose(self, name):
         b = self.model.body(name).id
-        return self.data.xpos[b].copy(), _quat_yaw(self.data.xquat[b])
+        return self.data.xpos[b].copy(), quat_yaw(self.data.xquat[b])
 
     def _touching_fingers(self, body):
         bid = self.model.body(body).id
@@ -758,7 +753,7 @@ class XArmEnv(gym.Env):
         peg's half-diagonal; the cabinet's 16 cm to its handle), modulo its symmetry.
         pick_place lists the named block, the distractor, then the plate (colours apart)."""
         m = self.model
-        cube = lambda b: [*self.body_pose(b)[0][:2], CUBE_LEVER * _wrap(self.body_pose(b)[1], math.pi / 2)]
+        cube = lambda b: [*self.body_pose(b)[0][:2], CUBE_LEVER * wrap_angle(self.body_pose(b)[1], math.pi / 2)]
         if self.task == "pick_place":
             others = [c for c in COLORS if c != self.target_color and self.body_pose(f"block_{c}")[0][1] < 1.0]
             v = cube(f"block_{self.target_color}") + sum((cube(f"block_{c}") for c in others), [])
@@ -767,7 +762,7 @@ class XArmEnv(gym.Env):
             v = sum((cube(f"block_{c}") for c in TOWER), [])
         elif self.task == "drawer":
             cab = m.body("cabinet").id
-            v = [*m.body_pos[cab][:2], CABINET_LEVER * _quat_yaw(m.body_quat[cab])]
+            v = [*m.body_pos[cab][:2], CABINET_LEVER * quat_yaw(m.body_quat[cab])]
         else:
             v = cube("peg") + list(m.body_pos[m.body("fixture").id][:2])
         return np.array(v)
@@ -813,12 +808,12 @@ class XArmEnv(gym.Env):
             p, yaw = self.body_pose("peg")
             hole = self.model.body_pos[self.model.body("fixture").id]
             return bool(np.linalg.norm(p[:2] - hole[:2]) < 0.008 and p[2] - PEG_HALF < 2 * WALL_HALF - 0.008
-                        and abs(_wrap(yaw, math.pi / 2)) < math.radians(15)
+                        and abs(wrap_angle(yaw, math.pi / 2)) < math.radians(15)
                         and self._resting("peg", max_tilt=math.radians(10), cube=False))
         return False
 
 
-def _is_descendant(m, body, ancestor):
+def is_descendant(m, body, ancestor):
     while body != 0:
         if body == ancestor:
             return True
@@ -836,638 +831,8 @@ for _t in TASKS:
 
 
 # ----------------------------------------------------------------------------
-# Scripted experts (privileged state)
+# Command line: --layouts
 # ----------------------------------------------------------------------------
-class Expert:
-    """Scripted expert, designed to be imitated from what the policy observes.
-
-    A plan is a list of phases. A `move` heads for a goal computed from the live
-    simulator state (so the expert corrects for noise and slips) along a funnel:
-    the goal height rises with the remaining horizontal (and yaw) error, so the
-    gripper travels high, descends while it arrives and never stops between
-    phases; far from the goal every action is at full speed. A `grip` holds the
-    pose while the gripper closes or opens, and ends on the gripper opening, which
-    the state shows. No phase waits on a hidden counter, so the expert's action is
-    a function of the scene and the state the policy sees (the fumble's grip, which
-    counts steps, is executed but never recorded).
-    """
-    FUNNEL = 3.0       # m of clearance per m of horizontal error (moves): steep, to pass beside a stack
-    YAW_WEIGHT = 0.05  # m of "error" per rad of yaw error, in the funnel
-
-    def __init__(self, env, noise=0.0, rng=None, fumble=False):
-        self.env, self.noise = env, noise
-        self.rng = rng or np.random.default_rng(0)
-        self.stage = 0
-        self.memo = {}  # what a phase fixes when it starts (a rise's goal, the pull's end, the peg's turn in hand)
-        self.plan = getattr(self, f"_plan_{env.task}")()
-        self.fumble, self.fumble_stage = (self._plan_fumble() if fumble and env.task in FUMBLE_TASKS else []), 0
-        self.fumble_missed = None  # set when the fumble ends: did the gripper close on nothing?
-
-    # Phases: ("move", goal_fn -> (xyz, yaw), gripper, lift m, funnel slope, tolerance m)
-    #         ("grip", gripper, done_fn -> bool)
-    def _move(self, goal, grip, lift=0.10, slope=FUNNEL, tol=0.004):
-        return ("move", goal, grip, lift, slope, tol)
-
-    def _grip(self, grip, done):
-        return ("grip", grip, done)
-
-    def _grasp_yaw(self, obj_yaw, period=math.pi / 2):
-        return _wrap(obj_yaw - self.env.closing_axis_angle, period)
-
-    def _pick(self, body, width, grip_z):
-        """Over the object, down the funnel, close until the fingers hold it, lift."""
-        e = self.env
-        at = lambda: (np.r_[e.body_pose(body)[0][:2], grip_z], self._grasp_yaw(e.body_pose(body)[1]))
-        return [self._move(at, -1), self._grip(1, lambda: self.env.gripper_opening < width + 0.004),
-                self._move(self._rise(0.06), 1, lift=0.0, tol=0.01)]  # straight up, clear of its neighbours
-
-    def _place(self, goal, width, lift=0.10, slope=FUNNEL, tol=0.004):
-        """Carry to `goal` (the TCP pose at release), open until the fingers clear it."""
-        return [self._move(goal, 1, lift, slope, tol), self._grip(-1, lambda: self.env.gripper_opening > width + 0.012),
-                self._move(self._rise(0.06), -1, lift=0.0)]
-
-    def _rise(self, dz):
-        """Goal dz above where the gripper is when the phase starts."""
-        key = object()
-
-        def goal():
-            return self._once(key, lambda: (self.env.target_pos + [0, 0, dz], self.env.target_yaw))
-        return goal
-
-    def _once(self, key, value):
-        """value() the first time `key` is asked for, the same answer after."""
-        if key not in self.memo:
-            self.memo[key] = value()
-        return self.memo[key]
-
-    def _plan_pick_place(self):
-        e = self.env
-        b, w = f"block_{e.target_color}", 2 * BLOCK_HALF
-        plate = lambda: (np.r_[e.model.body_pos[e.model.body("plate").id][:2], PLATE_TOP + BLOCK_HALF + 0.004],
-                         e.target_yaw)
-        return self._pick(b, w, BLOCK_HALF) + self._place(plate, w)
-
-    def _plan_tower(self):
-        """Two transfers in the named order: the middle block onto the bottom one, then
-        the top block onto the middle one (each released 4 mm above its support)."""
-        e = self.env
-        w = 2 * BLOCK_HALF
-
-        def on(lower, height):
-            return lambda: (np.r_[e.body_pose(f"block_{lower}")[0][:2], height],
-                            self._grasp_yaw(e.body_pose(f"block_{lower}")[1]))
-        bottom, middle, top = TOWER
-        return (self._pick(f"block_{middle}", w, BLOCK_HALF) + self._place(on(bottom, 3 * BLOCK_HALF + 0.004), w)
-                + self._pick(f"block_{top}", w, BLOCK_HALF) + self._place(on(middle, 5 * BLOCK_HALF + 0.004), w))
-
-    def _plan_drawer(self):
-        e = self.env
-        cab_yaw = _quat_yaw(e.model.body_quat[e.model.body("cabinet").id])
-        yaw = self._grasp_yaw(cab_yaw, math.pi)  # close the fingers along the pull, across the bar
-        out_dir = -np.array([math.cos(cab_yaw), math.sin(cab_yaw)])  # the drawer slides out along the cabinet's -x
-        handle = lambda: e.data.geom_xpos[e.model.geom("handle").id].copy()
-
-        def out():  # 13 cm out of the cabinet from where the handle was grasped
-            return np.r_[self._once("pull", lambda: handle()[:2] + 0.13 * out_dir), handle()[2]], yaw
-        # Half-open on the way down: fully open, a finger would land on the cabinet's top.
-        return [self._move(lambda: (handle(), yaw), -0.1), self._grip(1, lambda: self.env.gripper_opening < 0.02),
-                self._move(out, 1, lift=0.0)]
-
-    def _plan_insert(self):
-        e = self.env
-        hole = lambda: e.model.body_pos[e.model.body("fixture").id][:2].copy()
-        grip_z = 2 * PEG_HALF - 0.01  # the pads' lower ends clear the fixture when released
-
-        def over_hole():
-            # The peg turns with the gripper: align its faces to the hole's (yaw 0, period
-            # 90 deg), and aim the peg, not the TCP, at the hole (offset measured live).
-            peg, peg_yaw = e.body_pose("peg")
-            in_hand = self._once("peg_in_hand", lambda: _wrap(peg_yaw - e.tcp_yaw, math.pi / 2))
-            tcp = e.tcp_pos
-            return np.r_[hole() + (tcp[:2] - peg[:2]), grip_z + 0.004], _wrap(-in_hand, math.pi / 2)
-        # A steep funnel: the peg enters the 38 mm hole only once within 3 mm of its axis.
-        return self._pick("peg", 0.03, grip_z) + self._place(over_hole, 0.03, lift=0.10, slope=6.0, tol=0.003)
-
-    def _plan_fumble(self):
-        """A wrong first grasp, executed but never recorded as an action (DART-style,
-        Laskey et al. 2017): the gripper closes 35-50 mm to one side of the first
-        grasp goal, across the fingers' closing axis, or 35-50 mm above it, and stays
-        closed 4 steps; only a clean miss is kept. The labels meanwhile are the plan's
-        own actions for the states the fumble leads to, so the demos show how to
-        recover from a missed grasp (open, rise, approach again), which a policy that
-        misses needs and clean demos never show."""
-        goal, r = self.plan[0][1], self.rng
-        side, size = r.random() < 0.5, r.choice([-1, 1]) * r.uniform(0.035, 0.05)
-
-        def beside():
-            pos, yaw = goal()
-            if not side:
-                return pos + [0, 0, abs(size)], yaw
-            across = yaw + self.env.closing_axis_angle + math.pi / 2  # the TCP yaw turns the closing axis
-            return pos + size * np.array([math.cos(across), math.sin(across), 0.0]), yaw
-        closed = [0]
-
-        def held_closed():  # counts the steps of this grip phase
-            closed[0] += 1
-            return closed[0] > 4
-        return [self._move(beside, -1), self._grip(1, held_closed)]
-
-    def executed(self, a):
-        """The action the demo executes for the label `a`: the fumble's while one
-        is under way, else `a` plus N(0, noise) on the motion (DART: the noise moves
-        the robot off the expert's path; the label stays the expert's)."""
-        if self.fumble_stage < len(self.fumble):
-            x, self.fumble_stage = self._follow(self.fumble, self.fumble_stage)
-            if self.fumble_stage < len(self.fumble):
-                return x
-            # A fumble that pinched the object is no miss: its demo would label
-            # "open" while the object is held, so run_expert does not keep it.
-            self.fumble_missed = self.env.gripper_opening < 0.01
-        x = a.copy()
-        if self.noise > 0:
-            x[:4] += self.rng.normal(0, self.noise, 4)
-        return np.clip(x, -1, 1).astype(np.float32)
-
-    def act(self):
-        """The expert's action for the current state (a demo's label)."""
-        a, self.stage = self._follow(self.plan, self.stage)
-        return a
-
-    def track(self):
-        """Follow a state that another controller (a policy) drives: the expert's phase
-        advances as act()'s does, and a move also ends where the driver already did what
-        the next phase does (closed or opened the gripper short of the expert's tolerance),
-        so the plan stays in step with the scene. Call once per step, before it."""
-        self.act()
-        nxt = self.plan[self.stage + 1] if self.stage + 1 < len(self.plan) else None
-        if self.plan[min(self.stage, len(self.plan) - 1)][0] == "move" and nxt is not None and nxt[0] == "grip" \
-                and np.sign(self.env.gripper_command) == np.sign(nxt[1]):
-            self.stage += 1
-
-    def snapshot(self):
-        return self.stage, self.fumble_stage, dict(self.memo)
-
-    def restore(self, snap):
-        self.stage, self.fumble_stage, memo = snap
-        self.memo = dict(memo)
-
-    def _follow(self, plan, stage):
-        """The action of phase `stage` of `plan`, advancing past finished phases.
-        Returns (action, stage)."""
-        e = self.env
-        a = np.zeros(ACTION_DIM)
-        while stage < len(plan):
-            phase = plan[stage]
-            if phase[0] == "grip":
-                _, grip, done = phase
-                if done() and abs(e.gripper_command - grip) < 1e-6:
-                    stage += 1
-                    continue
-                a[4] = grip
-                break
-            _, goal_fn, grip, lift, slope, tol = phase
-            pos, yaw = goal_fn()
-            dyaw = _wrap(yaw - e.target_yaw)
-            err_xy = np.linalg.norm(pos[:2] - e.target_pos[:2]) + self.YAW_WEIGHT * abs(dyaw)
-            goal = np.clip(np.r_[pos[:2], pos[2] + min(lift, slope * max(0.0, err_xy - tol / 2))],
-                           WORKSPACE_LO, WORKSPACE_HI)
-            dpos = goal - e.target_pos
-            if np.linalg.norm(pos - e.target_pos) < tol and abs(dyaw) < 0.03 and abs(e.gripper_command - grip) < 1e-6:
-                stage += 1
-                continue
-            a = np.r_[np.clip(dpos / MAX_DPOS, -1, 1), np.clip(dyaw / MAX_DYAW, -1, 1), grip]
-            break
-        else:  # plan finished: hold still, open
-            a[4] = -1
-        return np.clip(a, -1, 1).astype(np.float32), stage
-
-
-def expert_future(env, expert, horizon, stride):
-    """The scripted expert's noise-free future from the current state: base-camera
-    frames o_t, o_{t+stride}, ..., o_{t+horizon} ((horizon/stride + 1, H, W, 3) uint8,
-    no perturbation), with the simulator and the expert put back as they were. It is
-    what a policy's latent actions would encode if it acted as the expert would from
-    here: the oracle row of Table 3."""
-    env_snap, expert_snap = env.snapshot(), expert.snapshot()
-    frames = [env.camera_image("base")]
-    for k in range(1, horizon + 1):
-        env.advance(expert.act())
-        if k % stride == 0:
-            frames.append(env.camera_image("base"))
-    env.restore(env_snap)
-    expert.restore(expert_snap)
-    return np.stack(frames)
-
-
-def run_expert(env, seed, noise=0.0, record=False, fumble=0.0):
-    """One expert episode; with probability `fumble` (drawn from the seed) it starts
-    with a missed first grasp to recover from. Records the expert's labels, executes
-    them with noise (Expert.executed). Returns (success, steps, frames or None)."""
-    obs, info = env.reset(seed=seed)
-    rng = np.random.default_rng(seed)
-    expert = Expert(env, noise=noise, rng=rng, fumble=bool(rng.random() < fumble))
-    frames = {k: [] for k in ("base", "wrist", "mask.base", "mask.wrist", "state", "action")} if record else None
-    success = False
-    for t in range(env.max_steps):
-        a = expert.act()
-        if record:
-            for cam in CAMERAS:
-                frames[cam].append(obs[cam])
-                frames[f"mask.{cam}"].append(info["masks"][cam])
-            frames["state"].append(obs["state"])
-            frames["action"].append(a)
-        obs, _, terminated, truncated, info = env.step(expert.executed(a))
-        if expert.fumble_missed is False:  # the fumble pinched the object: not kept
-            break
-        if info["is_success"]:
-            success = True
-            break
-        if terminated or truncated:
-            break
-    return success, t + 1, frames
-
-
-# ----------------------------------------------------------------------------
-# Robot demonstrations on disk (LeRobot key names), and their loader
-# ----------------------------------------------------------------------------
-@contextlib.contextmanager
-def atomic_path(path):
-    """A temporary name beside `path` to write to (same extension, for writers that
-    pick a format by it), renamed over `path` only if the block succeeds: a reader
-    never sees a half-written file, and a failed write leaves nothing behind."""
-    root, ext = os.path.splitext(path)
-    tmp = f"{root}.tmp{ext}"
-    try:
-        yield tmp
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-
-
-def _atomic_savez(path, **arrays):
-    with atomic_path(path) as tmp:
-        np.savez_compressed(tmp, **arrays)
-
-
-def _atomic_json(path, obj):
-    with atomic_path(path) as tmp, open(tmp, "w") as f:
-        json.dump(obj, f, indent=2)
-
-
-_progress = None  # episodes done, shared with collect_demos' progress bar
-
-
-def _init_worker(counter):
-    global _progress
-    _progress = counter
-
-
-def episode_record(frames, task, instruction, index, seed, success=True):
-    """run_expert's recorded frames -> one episode in the LeRobot-style layout of the demo files."""
-    T = len(frames["action"])
-    return {"observation.images.base": np.stack(frames["base"]),
-            "observation.images.wrist": np.stack(frames["wrist"]),
-            "observation.masks.base": np.stack(frames["mask.base"]),
-            "observation.masks.wrist": np.stack(frames["mask.wrist"]),
-            "observation.state": np.stack(frames["state"]).astype(np.float32),
-            "action": np.stack(frames["action"]).astype(np.float32),
-            "episode_index": np.full(T, index, np.int64),
-            "frame_index": np.arange(T, dtype=np.int64),
-            "timestamp": (np.arange(T) / CONTROL_HZ).astype(np.float32),
-            "task": np.array([task] * T), "language_instruction": np.array([instruction] * T),
-            "success": np.array(success), "seed": np.array(seed)}
-
-
-def _collect_task(job):
-    """One task's demos, episode files first_index, first_index + 1, ...: the expert
-    runs from `seed` on and its successful episodes are kept. Files already on disk
-    are kept (resume). Returns the task, its kept seeds, and its episodes' states and
-    actions (for the data set's statistics)."""
-    task, first_index, n, seed, noise, fumble, image_size, out_dir = job
-    env = make_env(task, image_size=image_size)
-    s, out = seed, {"task": task, "seeds": [], "observation.state": [], "action": []}
-    for k in range(n):
-        path = os.path.join(out_dir, f"episode_{first_index + k:06d}.npz")
-        if os.path.exists(path):
-            ep = load_episode(path)
-            if str(ep["task"][0]) != task:
-                raise ValueError(f"{path} holds task {ep['task'][0]!r}, expected {task!r}: "
-                                 f"delete {out_dir} and collect again")
-            s = int(ep["seed"]) + 1
-        else:
-            while True:
-                ok, _, fr = run_expert(env, s, noise=noise, record=True, fumble=fumble)
-                s += 1
-                if ok:
-                    break
-            ep = episode_record(fr, task, env.instruction, first_index + k, s - 1)
-            _atomic_savez(path, **ep)
-        out["seeds"].append(int(ep["seed"]))
-        for key in ("observation.state", "action"):
-            out[key].append(ep[key])
-        if _progress is not None:
-            with _progress.get_lock():
-                _progress.value += 1
-    env.close()
-    return out
-
-
-def collect_demos(out_dir="data/robot", episodes_per_task=50, tasks=TASKS, seed=0, noise=0.1,
-                  image_size=IMAGE_SIZE, progress=True, workers=None, fumble=FUMBLE):
-    """Run the experts and keep successful episodes as demos, one task per worker
-    process (the result does not depend on `workers`). Resumes: episodes already on
-    disk are kept. Seeds start at `seed` (training seeds; evaluation uses seeds from
-    EVAL_SEED_OFFSET on, disjoint)."""
-    import multiprocessing as mp
-    from tqdm import tqdm
-    if episodes_per_task < 1:
-        raise ValueError(f"demos per task (--episodes-per-task) must be >= 1, got {episodes_per_task}")
-    os.makedirs(out_dir, exist_ok=True)
-    meta_path = os.path.join(out_dir, "info.json")
-    jobs = [(t, i * episodes_per_task, episodes_per_task, seed, noise, fumble, image_size, out_dir)
-            for i, t in enumerate(tasks)]
-    workers = max(1, min(len(jobs), workers or os.cpu_count() or 1))
-    ctx = mp.get_context("spawn")  # a fresh process per worker: no inherited GL context
-    counter = ctx.Value("i", 0)
-    bar = tqdm(total=len(jobs) * episodes_per_task, desc="collect demos", disable=not progress)
-    with ctx.Pool(workers, initializer=_init_worker, initargs=(counter,)) as pool:
-        # Longest tasks first, so that the workers finish together.
-        order = sorted(range(len(jobs)), key=lambda i: -MAX_STEPS[jobs[i][0]])
-        pending = {i: pool.apply_async(_collect_task, (jobs[i],)) for i in order}
-        while not all(r.ready() for r in pending.values()):
-            time.sleep(0.2)
-            bar.update(counter.value - bar.n)
-        results = [pending[i].get() for i in range(len(jobs))]  # re-raises a worker's error
-    bar.update(counter.value - bar.n)
-    bar.close()
-    kept_seeds = {r["task"]: r["seeds"] for r in results}
-    stats = {}
-    for k in ("observation.state", "action"):
-        x = np.concatenate([a for r in results for a in r[k]])
-        stats[k] = {"mean": x.mean(0).tolist(), "std": (x.std(0) + 1e-6).tolist(),
-                    "min": x.min(0).tolist(), "max": x.max(0).tolist()}
-    stats["observation.images"] = {"min": 0, "max": 255}
-    n = len(jobs) * episodes_per_task
-    _atomic_json(meta_path, {
-        "benchmark_version": BENCHMARK_VERSION, "fps": CONTROL_HZ, "image_size": image_size, "episodes": n, "tasks": list(tasks),
-        "episodes_per_task": episodes_per_task, "seeds": kept_seeds, "action_noise": noise,
-        "fumble": fumble, "fumble_tasks": [t for t in tasks if t in FUMBLE_TASKS],
-        "features": {"observation.images.base": "uint8 (T,H,W,3)", "observation.images.wrist": "uint8 (T,H,W,3)",
-                     "observation.masks.base": "bool (T,H,W)", "observation.masks.wrist": "bool (T,H,W)",
-                     "observation.state": f"float32 (T,{STATE_DIM}): tcp xyz, yaw, gripper opening, joints 1-7, target xyz, target yaw, gripper command",
-                     "action": "float32 (T,5): dx, dy, dz, dyaw, gripper in [-1,1]"},
-        "stats": stats})
-    return n
-
-
-def load_episode(path):
-    """One episode file as a dict of arrays; a corrupt or truncated file raises."""
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            return {k: z[k] for k in z.files}
-    except Exception as e:
-        raise ValueError(f"corrupt or truncated episode file {path}: {e}") from None
-
-
-def load_dataset(root):
-    """All episodes of a data folder, sorted by episode index."""
-    # A write killed outright (SIGKILL) can leave its temporary file: never an episode.
-    paths = sorted(p for p in glob.glob(os.path.join(root, "episode_*.npz")) if not p.endswith(".tmp.npz"))
-    if not paths:
-        raise FileNotFoundError(f"no episode_*.npz files in {root}")
-    return [load_episode(p) for p in paths]
-
-
-# ----------------------------------------------------------------------------
-# Egocentric stand-in: a floating human-like hand, a moving head camera, 30 fps
-# ----------------------------------------------------------------------------
-EGO_FPS = 30
-SKIN = (0.86, 0.66, 0.52)
-
-
-def build_ego_xml(rng):
-    """A table with 3-4 random objects and a kinematic hand (palm + 5 fingers)."""
-    objs = []
-    for i in range(4):
-        shape = rng.choice(["box", "cylinder", "sphere"])
-        r = rng.uniform(0.017, 0.028)
-        size = {"box": f"{r} {r} {r}", "cylinder": f"{r} {r}", "sphere": f"{r}"}[shape]
-        rgb = rng.uniform(0.05, 1.0, 3)
-        objs.append(f'<body name="obj{i}" pos="{0.3 + 0.1 * i} 0 {r}"><freejoint/>'
-                    f'<geom type="{shape}" size="{size}" mass="0.05" rgba="{_fmt(rgb)} 1" '
-                    f'friction="1 0.01 0.001"/></body>')
-    fingers = []
-    for j, y in enumerate((-0.03, -0.01, 0.01, 0.03)):
-        fingers.append(f'<body name="f{j}" pos="0.045 {y} 0"><joint name="f{j}" axis="0 1 0" range="0 1.4" '
-                       f'damping="0.5"/><geom class="skin" type="capsule" fromto="0 0 0 0.045 0 0" size="0.008"/>'
-                       f'</body>')
-    fingers.append('<body name="thumb" pos="0.0 -0.045 0" euler="0 0 -0.7"><joint name="thumb" axis="1 0 0" '
-                   'range="-1.2 0" damping="0.5"/><geom class="skin" type="capsule" fromto="0 0 0 0.03 -0.02 0" '
-                   'size="0.009"/></body>')
-    table_rgb1, table_rgb2 = rng.uniform(0.2, 0.95, 3), rng.uniform(0.2, 0.95, 3)
-    return f"""
-<mujoco model="ego">
-  <option timestep="{PHYSICS_DT}" gravity="0 0 -9.81"/>
-  <visual><quality shadowsize="0" offsamples="0"/><global offwidth="256" offheight="256"/>
-    <headlight ambient="{rng.uniform(0.25, 0.45):.3f} 0.35 0.35" diffuse="0.4 0.4 0.4"/></visual>
-  <asset>
-    <texture name="t" type="2d" builtin="{rng.choice(['checker', 'gradient'])}" rgb1="{_fmt(table_rgb1)}"
-             rgb2="{_fmt(table_rgb2)}" width="64" height="64"/>
-    <material name="table" texture="t" texrepeat="{rng.integers(2, 9)} {rng.integers(2, 9)}"/>
-  </asset>
-  <default><default class="skin"><geom rgba="{_fmt(np.array(SKIN) * rng.uniform(0.8, 1.1))} 1"
-      contype="0" conaffinity="0"/></default></default>
-  <worldbody>
-    <light pos="{rng.uniform(0, 0.8):.2f} {rng.uniform(-0.5, 0.5):.2f} 1.5" dir="0 0 -1" diffuse="0.6 0.6 0.6"/>
-    <geom name="table" type="box" size="0.8 0.8 0.02" pos="0.4 0 -0.02" material="table"/>
-    <geom type="box" size="0.02 1.5 1" pos="{rng.uniform(1.1, 1.4):.2f} 0 0.5"
-          rgba="{_fmt(rng.uniform(0.1, 0.9, 3))} 1" contype="0" conaffinity="0"/>
-    <geom type="box" size="0.02 1.5 1" pos="-0.4 0 0.5" rgba="{_fmt(rng.uniform(0.1, 0.9, 3))} 1"
-          contype="0" conaffinity="0"/>
-    <body name="head" mocap="true" pos="0 0 0.6"><camera name="ego" fovy="65"/></body>
-    <body name="hand" mocap="true" pos="0.3 0 0.2">
-      <geom name="palm" class="skin" type="box" size="0.045 0.042 0.012" contype="1" conaffinity="1"/>
-      <geom class="skin" type="capsule" fromto="-0.06 0 0.005 -0.14 0 0.02" size="0.025"/>
-      {"".join(fingers)}
-    </body>
-    {"".join(objs)}
-  </worldbody>
-  <actuator>
-    {"".join(f'<position joint="f{j}" kp="2" kv="0.1"/>' for j in range(4))}
-    <position joint="thumb" kp="2" kv="0.1"/>
-  </actuator>
-</mujoco>"""
-
-
-def _min_jerk(a, b, n):
-    s = np.linspace(0, 1, max(n, 2))[:, None]
-    s = 10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5
-    return a + (b - a) * s
-
-
-def generate_ego_video(seed, image_size=IMAGE_SIZE):
-    """One action-free egocentric clip: frames (T,H,W,3) uint8 and hand masks (T,H,W)."""
-    rng = np.random.default_rng(seed)
-    m = mujoco.MjModel.from_xml_string(build_ego_xml(rng))
-    d = mujoco.MjData(m)
-    objs = [m.body(f"obj{i}").id for i in range(4)]
-    adr = [m.jnt_qposadr[m.body_jntadr[b]] for b in objs]
-    pts = []
-    while len(pts) < 5:  # 4 objects + a place target
-        p = rng.uniform([0.3, -0.22], [0.6, 0.22])
-        if all(np.linalg.norm(p - q) > 0.08 for q in pts):
-            pts.append(p)
-    for a, p in zip(adr, pts[:4]):
-        d.qpos[a:a + 2] = p
-    mujoco.mj_forward(m, d)
-    hand_geoms = {g for g in range(m.ngeom) if _is_descendant(m, m.geom_bodyid[g], m.body("hand").id)}
-    speed = rng.uniform(0.12, 0.22)  # m/s: a human hand filmed at 30 fps moves far less per frame
-    family = rng.choice(["pick_place", "stack", "push"])
-    src, dst = rng.choice(4, 2, replace=False)
-    grasp_z = d.xpos[objs[src]][2] + 0.045
-    home = np.array([0.25 + rng.uniform(-0.05, 0.05), rng.uniform(-0.15, 0.15), 0.22])
-    obj_p = d.xpos[objs[src]].copy()
-    if family == "pick_place":
-        goal = np.r_[pts[4], grasp_z]
-    elif family == "stack":
-        goal = d.xpos[objs[dst]] + [0, 0, 0.045 + 2 * (d.xpos[objs[src]][2])]
-    # waypoints (position, grip 0..1, attached?)
-    if family == "push":
-        direction = pts[4] - obj_p[:2]
-        direction /= np.linalg.norm(direction)
-        behind = np.r_[obj_p[:2] - direction * 0.07, 0.03]
-        wps = [(home, 0, False), (behind + [0, 0, 0.1], 0, False), (behind, 0.3, False),
-               (np.r_[behind[:2] + direction * 0.15, 0.03], 0.3, False), (home, 0, False)]
-    else:
-        wps = [(home, 0, False), (np.r_[obj_p[:2], 0.16], 0, False), (np.r_[obj_p[:2], grasp_z], 0, False),
-               (np.r_[obj_p[:2], grasp_z], 1, True), (np.r_[obj_p[:2], 0.17], 1, True),
-               (np.r_[goal[:2], 0.17], 1, True), (goal, 1, True), (goal, 0, False), (home, 0, False)]
-    frames, masks = [], []
-    renderer = mujoco.Renderer(m, image_size, image_size)
-    head0 = np.array([-0.1 + rng.uniform(-0.05, 0.05), rng.uniform(-0.25, 0.25), 0.62 + rng.uniform(-0.05, 0.05)])
-    look0 = np.array([0.45, 0, 0.0])
-    phase = rng.uniform(0, 2 * np.pi, 3)
-    hand_yaw = rng.uniform(-0.6, 0.6)
-    offset, attached = None, False
-    substeps = int(round(1.0 / (EGO_FPS * PHYSICS_DT)))
-    t = 0
-    pos = wps[0][0]
-    for (p_next, grip, attach) in wps[1:]:
-        n = int(np.linalg.norm(p_next - pos) / speed * EGO_FPS) + 4
-        for p in _min_jerk(pos, p_next, n):
-            d.mocap_pos[m.body("hand").mocapid[0]] = p
-            d.mocap_quat[m.body("hand").mocapid[0]] = _yaw_quat(hand_yaw)
-            d.ctrl[:4] = 1.2 * grip
-            d.ctrl[4] = -1.0 * grip
-            # Head motion: slow sway and a gaze that follows the hand a little.
-            head = head0 + 0.03 * np.sin(t / EGO_FPS * np.array([0.9, 1.3, 0.7]) + phase)
-            look = 0.6 * look0 + 0.4 * np.r_[p[:2], 0]
-            right, up, f = _xyaxes(head, look)
-            q = np.zeros(4)
-            mujoco.mju_mat2Quat(q, np.stack([right, up, -f], 1).ravel())
-            d.mocap_pos[m.body("head").mocapid[0]], d.mocap_quat[m.body("head").mocapid[0]] = head, q
-            if attach and not attached:
-                offset, attached = d.xpos[objs[src]] - p, True
-            if not attach:
-                attached = False
-            if attached:  # a kinematic grasp: the object follows the palm
-                d.qpos[adr[src]:adr[src] + 3] = p + offset
-                d.qvel[m.body_dofadr[objs[src]]:m.body_dofadr[objs[src]] + 6] = 0
-            mujoco.mj_step(m, d, nstep=substeps)
-            renderer.update_scene(d, camera="ego")
-            frames.append(renderer.render().copy())
-            renderer.enable_segmentation_rendering()
-            seg = renderer.render()
-            renderer.disable_segmentation_rendering()
-            masks.append((seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)) & np.isin(seg[..., 0], list(hand_geoms)))
-            t += 1
-        pos = p_next
-    renderer.close()
-    return np.stack(frames), np.stack(masks), str(family)
-
-
-def _write_ego(job):
-    i, seed, image_size, out_dir = job
-    path = os.path.join(out_dir, f"episode_{i:06d}.npz")
-    if not os.path.exists(path):
-        frames, masks, family = generate_ego_video(seed + i, image_size)
-        T = len(frames)
-        _atomic_savez(path, **{"observation.images.ego": frames, "observation.masks.ego": masks,
-                               "episode_index": np.full(T, i, np.int64), "frame_index": np.arange(T),
-                               "timestamp": (np.arange(T) / EGO_FPS).astype(np.float32),
-                               "family": np.array(family)})
-
-
-def collect_ego(out_dir="data/ego", episodes=120, seed=100000, image_size=IMAGE_SIZE, progress=True,
-                workers=None):
-    """Write action-free egocentric clips (frames, hand masks; no actions), one clip
-    per job across worker processes. Resumes: clips already on disk are kept."""
-    import multiprocessing as mp
-    from tqdm import tqdm
-    os.makedirs(out_dir, exist_ok=True)
-    jobs = [(i, seed, image_size, out_dir) for i in range(episodes)]
-    workers = max(1, min(episodes, workers or os.cpu_count() or 1))
-    with mp.get_context("spawn").Pool(workers) as pool:
-        for _ in tqdm(pool.imap_unordered(_write_ego, jobs), total=episodes, desc="ego videos",
-                      disable=not progress):
-            pass
-    _atomic_json(os.path.join(out_dir, "info.json"), {
-        "fps": EGO_FPS, "episodes": episodes, "image_size": image_size, "actions": None,
-        "features": {"observation.images.ego": "uint8 (T,H,W,3)", "observation.masks.ego": "bool (T,H,W) hand"}})
-    return episodes
-
-
-def load_video_folder(folder, image_size=IMAGE_SIZE):
-    """Real videos: every *.mp4 in `folder` (masks optional, as NAME.mask.mp4,
-    white = hand). Returns a list of (frames uint8 (T,H,W,3) RGB, masks or None)."""
-    import cv2
-    paths = sorted(p for p in glob.glob(os.path.join(folder, "*.mp4")) if not p.endswith(".mask.mp4"))
-    if not paths:
-        raise FileNotFoundError(f"no .mp4 videos in {folder}")
-
-    def read(path, gray=False):
-        cap = cv2.VideoCapture(path)
-        out = []
-        while True:
-            ok, frame = cap.read()
-            if not ok:
-                break
-            frame = cv2.resize(frame, (image_size, image_size), interpolation=cv2.INTER_AREA)
-            out.append(frame[..., 0] > 127 if gray else frame[..., ::-1])
-        cap.release()
-        if len(out) < 2:
-            raise ValueError(f"could not decode video {path} (fewer than 2 frames read)")
-        return np.stack(out)
-
-    videos = []
-    for p in paths:
-        frames = read(p)
-        mp = p[:-4] + ".mask.mp4"
-        masks = read(mp, gray=True)[:len(frames)] if os.path.exists(mp) else None
-        videos.append((frames, masks))
-    return videos
-
-
-# ----------------------------------------------------------------------------
-# Command line: --check and --collect
-# ----------------------------------------------------------------------------
-def check_experts(episodes, seed, tasks=TASKS, progress=True):
-    from tqdm import tqdm
-    result, step_times = {}, []
-    for task in tasks:
-        env = make_env(task)
-        wins = 0
-        for i in tqdm(range(episodes), desc=f"expert {task}", disable=not progress):
-            t0 = time.perf_counter()
-            ok, steps, _ = run_expert(env, seed + i)
-            step_times.append((time.perf_counter() - t0) / steps)
-            wins += ok
-        result[task] = wins / episodes
-        env.close()
-    return result, 1000 * float(np.median(step_times))
-
-
 def layout_distances(tasks=TASKS, train=200, held_out=50, split="test"):
     """Per task, the median distance (m) from a held-out layout (seeds of `split`) to its
     nearest training layout (demo seeds 0..train-1: the demos' own, but for the 1-3% whose
@@ -1489,47 +854,25 @@ def layout_distances(tasks=TASKS, train=200, held_out=50, split="test"):
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--check", action="store_true", help="run every task's expert and report success")
-    p.add_argument("--collect", action="store_true", help="collect robot demos (and ego videos)")
     p.add_argument("--layouts", action="store_true",
                    help="median distance from a test layout to its nearest training layout, per task")
-    p.add_argument("--episodes", type=int, default=20, help="--check: episodes per task; --layouts: test layouts")
-    p.add_argument("--episodes-per-task", type=int, default=200, help="--collect: demos per task; --layouts: demo layouts")
-    p.add_argument("--ego-episodes", type=int, default=120, help="--collect: egocentric clips")
-    p.add_argument("--seed", type=int, default=None,
-                   help=f"first seed (default: {EVAL_SEED_OFFSET} for --check, held out; 0 for --collect)")
+    p.add_argument("--episodes", type=int, default=50, help="test layouts per task")
+    p.add_argument("--train", type=int, default=200, help="demo layouts per task (seeds from 0)")
     p.add_argument("--tasks", default=",".join(TASKS), help="comma-separated task names")
-    p.add_argument("--out", default="data", help="--collect: data root")
     p.add_argument("--json", action="store_true", help="print a JSON summary as the last line")
     a = p.parse_args(argv)
     tasks = [t for t in a.tasks.split(",") if t]
     bad = [t for t in tasks if t not in TASKS]
     if bad:
         p.error(f"unknown task(s) {bad}; choose from {', '.join(TASKS)}")
-    if a.check:
-        res, step_ms = check_experts(a.episodes, EVAL_SEED_OFFSET if a.seed is None else a.seed, tasks)
-        print(f"{'task':<12}{'expert success':>16}")
-        for t, r in res.items():
-            print(f"{t:<12}{r:>16.2f}")
-        print(f"median env step: {step_ms:.2f} ms")
-        if a.json:
-            print(json.dumps({"success": res, "step_ms": step_ms}))
-    elif a.layouts:
-        res = layout_distances(tasks, train=a.episodes_per_task, held_out=a.episodes)
-        print(f"{'task':<12}{'test -> nearest demo':>22}{'demo -> nearest demo':>22}")
-        for t, r in res.items():
-            print(f"{t:<12}{100 * r['held_out_to_train']:>19.1f} cm{100 * r['train_to_train']:>19.1f} cm")
-        if a.json:
-            print(json.dumps(res))
-    elif a.collect:
-        t0 = time.time()
-        n = collect_demos(os.path.join(a.out, "robot"), a.episodes_per_task, tasks,
-                          seed=a.seed or 0)
-        t1 = time.time()
-        collect_ego(os.path.join(a.out, "ego"), a.ego_episodes)
-        print(f"{n} demos in {t1 - t0:.1f} s, {a.ego_episodes} ego clips in {time.time() - t1:.1f} s")
-    else:
-        p.error("choose --check, --collect or --layouts")
+    if not a.layouts:
+        p.error("choose --layouts (experts: python experts.py --check; demos: python experts.py --collect)")
+    res = layout_distances(tasks, train=a.train, held_out=a.episodes)
+    print(f"{'task':<12}{'test -> nearest demo':>22}{'demo -> nearest demo':>22}")
+    for t, r in res.items():
+        print(f"{t:<12}{100 * r['held_out_to_train']:>19.1f} cm{100 * r['train_to_train']:>19.1f} cm")
+    if a.json:
+        print(json.dumps(res))
 
 
 if __name__ == "__main__":

@@ -29,7 +29,7 @@ def episode_end(env):
         return {"xy_mm": round(1000 * float(np.linalg.norm(p[:2] - hole[:2])), 1),
                 "bottom_mm": round(1000 * (p[2] - xarm_env.PEG_HALF), 1),
                 "tilt_deg": round(math.degrees(math.acos(min(1.0, abs(R[2, 2])))), 1),
-                "yaw_deg": round(math.degrees(xarm_env._wrap(yaw, math.pi / 2)), 1),
+                "yaw_deg": round(math.degrees(xarm_env.wrap_angle(yaw, math.pi / 2)), 1),
                 "held": env._touching_fingers("peg")}
     return {"stage": env.tower_stage(), "held": [c for c in xarm_env.TOWER if env._touching_fingers(f"block_{c}")]}
 

@@ -2,13 +2,15 @@
 the expert's, without rollouts (a diagnostic beside Table 1: a policy can fail an
 episode late, but one that heads the wrong way from the start did not localise).
 
-  python experiments/heading.py --episodes 20    # alias: python evaluate.py --heading
+  python experiments/heading.py --episodes 20
 
 From the same reset, the cosine between the horizontal end-effector displacement of a
 policy's first chunk and that of the expert's first H actions, on held-out and
 training seeds, beside `blind`: the expert's mean displacement over those seeds, one
 heading for every scene, about the best a policy that ignores its images can do.
 """
+import argparse
+import json
 import os
 import sys
 
@@ -16,7 +18,10 @@ import numpy as np
 import torch
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # the repository root
-import train  # noqa: E402  (after the path: run as python experiments/heading.py)
+import evaluate  # noqa: E402  (after the path: run as python experiments/heading.py)
+import experts  # noqa: E402
+import files  # noqa: E402
+import wam  # noqa: E402
 import xarm_env  # noqa: E402
 
 
@@ -29,7 +34,7 @@ def heading_agreement(models, task, seeds):
     d_expert, scores = [], {m: [] for m in models}
     for s in seeds:
         env.reset(seed=s)
-        expert, d = xarm_env.Expert(env), np.zeros(2)
+        expert, d = experts.Expert(env), np.zeros(2)
         for _ in range(H):
             a = expert.act()
             d += a[:2]
@@ -59,15 +64,37 @@ def heading_table(models, tasks, episodes, seed, out):
     for m, r in res.items():
         for split, per in r.items():
             print(f"| {m} | {split} | " + " | ".join(f"{per[t]:.2f}" for t in tasks) + " |")
-    train.write_json(os.path.join(out, "heading.json"), res)
+    files.write_json(os.path.join(out, "heading.json"), res)
     return res
 
 
 def main(argv=None):
-    """The command line is evaluate.py's (--runs, --modes, --tasks, --episodes, --seed,
-    --out, --json): one parser and one error path for both spellings of the command."""
-    import evaluate
-    return evaluate.main(["--heading", *(sys.argv[1:] if argv is None else argv)])
+    p = argparse.ArgumentParser(description="First-chunk heading agreement with the expert.")
+    p.add_argument("--runs", default="runs", help="directory holding runs/<mode>/ckpt.pt")
+    p.add_argument("--modes", default=",".join(wam.MODES), help="comma-separated modes")
+    p.add_argument("--tasks", default=",".join(xarm_env.TASKS), help="comma-separated tasks")
+    p.add_argument("--episodes", type=int, default=20, help="held-out seeds (and as many training seeds) per task")
+    p.add_argument("--seed", type=int, default=xarm_env.EVAL_SEED_OFFSET, help="first held-out seed")
+    p.add_argument("--out", default="", help="output directory (default <runs>/eval)")
+    p.add_argument("--json", action="store_true", help="print a JSON summary as the last line")
+    a = p.parse_args(argv)
+    tasks = [t for t in a.tasks.split(",") if t]
+    for t in tasks:
+        if t not in xarm_env.TASKS:
+            p.error(f"unknown task {t!r}; choose from {', '.join(xarm_env.TASKS)}")
+    if a.episodes < 1:
+        p.error("--episodes must be >= 1")
+    out = a.out or os.path.join(a.runs, "eval")
+    os.makedirs(out, exist_ok=True)
+    try:
+        models = evaluate.find_policies(a.runs, [m for m in a.modes.split(",") if m])
+    except (FileNotFoundError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    res = heading_table(models, tasks, a.episodes, a.seed, out)
+    if a.json:
+        print(json.dumps(res))
+    return 0
 
 
 if __name__ == "__main__":

@@ -39,6 +39,8 @@ import numpy as np
 import torch
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # the repository root
+import experts  # noqa: E402
+import files  # noqa: E402
 import train  # noqa: E402  (after the path: run as python experiments/latent_use.py)
 import wam  # noqa: E402
 import xarm_env  # noqa: E402
@@ -53,8 +55,8 @@ def expert_samples(task, episodes, horizon, every=3, noise=0.1):
     env = xarm_env.make_env(task)
     eps, picks = [], []
     for i in range(episodes):
-        ok, _, fr = xarm_env.run_expert(env, FIRST_SEED + i, noise=noise, record=True)
-        eps.append(xarm_env.episode_record(fr, task, env.instruction, i, FIRST_SEED + i, ok))
+        ok, _, fr = experts.run_expert(env, FIRST_SEED + i, noise=noise, record=True)
+        eps.append(experts.episode_record(fr, task, env.instruction, i, FIRST_SEED + i, ok))
         picks += [(len(eps) - 1, t) for t in range(0, len(fr["action"]) - horizon + 1, every)]
     env.close()
     return eps, picks
@@ -247,8 +249,8 @@ def main(argv=None):
         return 1
     out = a.out or os.path.join(a.runs, "eval")
     os.makedirs(out, exist_ok=True)
-    train.write_json(os.path.join(out, "latent_use.json"), res)
-    train.write_text(os.path.join(out, "latent_use.md"), markdown(res))
+    files.write_json(os.path.join(out, "latent_use.json"), res)
+    files.write_text(os.path.join(out, "latent_use.md"), markdown(res))
     print(markdown(res))
     return 0
 

@@ -24,6 +24,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # the repository root
 import evaluate  # noqa: E402  (after the path: run as python experiments/study.py)
+import files  # noqa: E402
 from experiments.heading import heading_agreement  # noqa: E402
 import train  # noqa: E402
 import wam  # noqa: E402
@@ -129,7 +130,7 @@ def study(out, budget_name="default", data="data"):
     # Seconds spent per job, summed over every run of the command (a resumed job adds
     # its new time), so the study's total cost is known however often it was interrupted.
     timing_path = os.path.join(out, "timing.json")
-    timing = train.read_json(timing_path) if os.path.exists(timing_path) else {}
+    timing = files.read_json(timing_path) if os.path.exists(timing_path) else {}
     ran_est, ran_s, t0 = 0.0, 0.0, time.time()
     print(f"study ({budget_name}): {len(cells)} policies, {len(jobs)} jobs, estimated "
           f"{remaining / 3600:.1f} h on 2 cores; results in {out}/", file=sys.stderr)
@@ -142,7 +143,7 @@ def study(out, budget_name="default", data="data"):
         dt, remaining = time.time() - t, remaining - est
         if dt > 1:  # jobs found finished on a rerun take no time and say nothing about speed
             timing[name] = round(timing.get(name, 0.0) + dt, 1)
-            train.write_json(timing_path, timing)
+            files.write_json(timing_path, timing)
             ran_est, ran_s = ran_est + est, ran_s + dt
         if interrupted:
             print(f"study interrupted at {name}; rerun the same command to resume", file=sys.stderr)
@@ -156,7 +157,7 @@ def study(out, budget_name="default", data="data"):
 
 def _pretrain(name, fields):
     path = os.path.join(fields["runs"], name, "ckpt.pt")
-    if not (os.path.exists(path) and train.load_checkpoint(path).get("done")):
+    if not (os.path.exists(path) and files.load_checkpoint(path).get("done")):
         return _train(fields)
 
 
@@ -187,14 +188,14 @@ def _study_cell(name, c, b, common, cell_dir):
     for task in b["tasks"]:
         pol, blind[task] = heading_agreement({c["mode"]: model}, task, seeds)
         heading[task] = pol[c["mode"]]
-    train.write_json(path, {"cell": c, "records": recs, "success": evaluate.aggregate(recs)[c["mode"]],
+    files.write_json(path, {"cell": c, "records": recs, "success": evaluate.aggregate(recs)[c["mode"]],
                             "heading": heading, "heading_blind": blind})
 
 
 def _study_extra(out, name, fn):
     path = os.path.join(out, "cells", name + ".json")
     if not os.path.exists(path):
-        train.write_json(path, fn())
+        files.write_json(path, fn())
 
 
 def _study_intervention(names, kind, b, out):
@@ -202,7 +203,7 @@ def _study_intervention(names, kind, b, out):
     (the same policy, seeds and policy noise), so only the intervention is rolled out."""
     res = {"unperturbed": [], kind: []}
     for name in names:
-        cell = train.read_json(os.path.join(out, "cells", name + ".json"))
+        cell = files.read_json(os.path.join(out, "cells", name + ".json"))
         res["unperturbed"].append(cell["success"]["average"]["pc_success"])
         model, _ = train.load_policy(os.path.join(out, "runs", name, "ckpt.pt"))
         recs = evaluate.evaluate_success({"lawa": model}, b["tasks"], b["episodes"], xarm_env.EVAL_SEED_OFFSET,
@@ -232,14 +233,14 @@ def study_results(out, cells, tables, b):
     for name in cells:
         path = os.path.join(out, "cells", name + ".json")
         if os.path.exists(path):
-            cell = train.read_json(path)
+            cell = files.read_json(path)
             sr[name] = cell["success"]["average"]["pc_success"]
             per_task[name] = {t: cell["success"][t]["pc_success"] for t in b["tasks"]}
             heading[name], blind = cell["heading"], cell["heading_blind"]  # blind: the same seeds in every cell
     extra = {}
     for name in ("latency", "intervention_gaussian", "intervention_shuffle", "perturb"):
         path = os.path.join(out, "cells", name + ".json")
-        extra[name] = train.read_json(path) if os.path.exists(path) else None
+        extra[name] = files.read_json(path) if os.path.exists(path) else None
     fmt = lambda v: f"{v[0]:.1f} ± {v[1]:.1f}" if isinstance(v, tuple) else ("—" if v is None else f"{v:.1f}")
     get = sr.get
     # A cell's held-out heading averaged over the tasks (None before the cell has run).
@@ -331,12 +332,12 @@ def study_results(out, cells, tables, b):
         md.append(f"\n{b['perturb_episodes']} episodes per task, mode and perturbation.\n")
     timing_path = os.path.join(out, "timing.json")
     if os.path.exists(timing_path):
-        timing = train.read_json(timing_path)
+        timing = files.read_json(timing_path)
         md.append(f"Total time of the study's jobs: {sum(timing.values()) / 3600:.2f} h "
                   f"(`timing.json`: seconds per job, summed over every run of the command).\n")
     text = "\n".join(md) + "\n"
-    train.write_text(os.path.join(out, "study.md"), text)
-    train.write_json(os.path.join(out, "study.json"), {
+    files.write_text(os.path.join(out, "study.md"), text)
+    files.write_json(os.path.join(out, "study.json"), {
         "budget": b, "success": sr, "table1": {f"{m}@{f:g}": v for (m, f), v in t1.items()},
         "table1_per_task": t1_tasks, "heading": heading, "heading_blind": blind, **extra})
     _study_plots(out, t1, extra["latency"], {k: get(v) for k, v in tables["figure6"].items()})
@@ -365,7 +366,7 @@ def _study_plots(out, t1, lat, fig6):
         axes[2].set(ylabel="ms per chunk", title="Table 6 (this CPU)")
     for ax in axes[:2]:
         ax.legend(), ax.grid(alpha=0.3)
-    train.save_figure(fig, os.path.join(out, "study.png"))
+    files.save_figure(fig, os.path.join(out, "study.png"))
 
 
 def main(argv=None):

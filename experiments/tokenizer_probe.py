@@ -2,7 +2,7 @@
 metrics and the action probe (Method, "Latent Action Tokenizer": the codes "must
 retain transition information that cannot be inferred from static appearance").
 
-  python experiments/tokenizer_probe.py --json      # about 1 min; alias: python evaluate.py --tokenizer
+  python experiments/tokenizer_probe.py --json      # about 1 min
 
 On the held-out tenth of each video source: next-frame L1 of the forward decoder with
 the true latent, with latents shuffled across the batch and of copying the previous
@@ -12,6 +12,7 @@ a ridge regression from a robot transition's hard latent to what the robot did i
 steps it spans, R^2 on held-out demos, beside two baselines through the same probe (an
 untrained tokenizer, the pooled pixel difference).
 """
+import argparse
 import dataclasses
 import json
 import os
@@ -21,6 +22,8 @@ import numpy as np
 import torch
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # the repository root
+import experts  # noqa: E402
+import files  # noqa: E402
 import tokenizer as tok  # noqa: E402  (after the path: run as python experiments/tokenizer_probe.py)
 import train  # noqa: E402
 import xarm_env  # noqa: E402
@@ -30,9 +33,9 @@ def tokenizer_metrics(path, data="data", batches=8):
     """The metrics of the module docstring for the tokenizer checkpoint at `path`, on the
     mix it was trained on and per source; then the action probe and its baselines."""
     model = train.load_tokenizer(path)
-    state = train.load_checkpoint(path)
+    state = files.load_checkpoint(path)
     trained = json.loads(state.get("sources", "{}"))
-    episodes = xarm_env.load_dataset(os.path.join(data, "robot"))  # read once: the val clips and the probe
+    episodes = experts.load_dataset(os.path.join(data, "robot"))  # read once: the val clips and the probe
     sources = train.load_sources(os.path.join(data, "robot"), os.path.join(data, "ego"), split="val",
                                  use_ego="ego" in trained, robot_episodes=episodes)
     for s in sources:  # the strides and weights the tokenizer was trained with
@@ -154,15 +157,28 @@ def tokenizer_table(ckpt, data, out):
               f"{res[key + '_gripper_acc']:.3f} |")
     print(f"(gripper: always guessing the most common change scores {res['action_probe_gripper_majority']:.3f})")
     os.makedirs(out, exist_ok=True)
-    train.write_json(os.path.join(out, "tokenizer_metrics.json"), res)
+    files.write_json(os.path.join(out, "tokenizer_metrics.json"), res)
     return res
 
 
 def main(argv=None):
-    """The command line is evaluate.py's (--runs, --tokenizer-ckpt, --data, --out, --json):
-    one parser and one error path for both spellings of the command."""
-    import evaluate
-    return evaluate.main(["--tokenizer", *(sys.argv[1:] if argv is None else argv)])
+    p = argparse.ArgumentParser(description="Held-out tokenizer metrics and the action probe.")
+    p.add_argument("--runs", default="runs", help="directory holding runs/tokenizer/ckpt.pt")
+    p.add_argument("--tokenizer-ckpt", default="", help="tokenizer checkpoint (default <runs>/tokenizer/ckpt.pt)")
+    p.add_argument("--data", default="data", help="data root (<data>/robot, <data>/ego)")
+    p.add_argument("--out", default="", help="output directory (default <runs>/eval)")
+    p.add_argument("--json", action="store_true", help="print a JSON summary as the last line")
+    a = p.parse_args(argv)
+    out = a.out or os.path.join(a.runs, "eval")
+    os.makedirs(out, exist_ok=True)
+    try:
+        res = tokenizer_table(a.tokenizer_ckpt or os.path.join(a.runs, "tokenizer", "ckpt.pt"), a.data, out)
+    except (FileNotFoundError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    if a.json:
+        print(json.dumps(res))
+    return 0
 
 
 if __name__ == "__main__":

@@ -21,10 +21,11 @@ def run_script(*args, timeout=300, check=True):
 
 @pytest.fixture(scope="session")
 def tiny_data(tmp_path_factory):
-    import xarm_env
+    import egocentric
+    import experts
     root = tmp_path_factory.mktemp("data")
-    xarm_env.collect_demos(str(root / "robot"), episodes_per_task=2, progress=False)
-    xarm_env.collect_ego(str(root / "ego"), episodes=3, progress=False)
+    experts.collect_demos(str(root / "robot"), episodes_per_task=2, progress=False)
+    egocentric.collect_ego(str(root / "ego"), episodes=3, progress=False)
     return root
 
 

@@ -8,6 +8,8 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
+import egocentric
+import experts
 import xarm_env
 from conftest import run_script
 
@@ -70,7 +72,7 @@ def test_ik_tracks_targets_within_joint_limits():
 @pytest.mark.parametrize("task", xarm_env.TASKS)
 def test_expert_succeeds_on_held_out_seeds(task):
     env = xarm_env.make_env(task)
-    wins = [xarm_env.run_expert(env, xarm_env.EVAL_SEED_OFFSET + 500 + i)[0] for i in range(3)]
+    wins = [experts.run_expert(env, xarm_env.EVAL_SEED_OFFSET + 500 + i)[0] for i in range(3)]
     assert all(wins), wins
 
 
@@ -82,7 +84,7 @@ def test_fumbled_demo_recovers_and_labels_stay_the_experts(task):
     env = xarm_env.make_env(task)
     for seed in range(40):  # the first seeds whose fumbled demo succeeds
         env.reset(seed=seed)
-        expert = xarm_env.Expert(env, noise=0.1, rng=np.random.default_rng(seed), fumble=True)
+        expert = experts.Expert(env, noise=0.1, rng=np.random.default_rng(seed), fumble=True)
         assert len(expert.fumble) == 2
         labels, executed = [], []
         for _ in range(env.max_steps):
@@ -107,7 +109,7 @@ def test_fumbled_demo_recovers_and_labels_stay_the_experts(task):
 def test_success_cannot_be_fooled_by_lifting():
     env = xarm_env.make_env("pick_place")
     env.reset(seed=3)
-    expert = xarm_env.Expert(env)
+    expert = experts.Expert(env)
     # Run the expert only up to and including the lift (the pick's 3 phases).
     for _ in range(80):
         if expert.stage >= 3:
@@ -204,7 +206,7 @@ def test_bad_actions_and_options():
 def test_demo_files_and_corruption(tiny_data, tmp_path):
     info = json.load(open(tiny_data / "robot" / "info.json"))
     assert info["episodes"] == 2 * len(xarm_env.TASKS)
-    eps = xarm_env.load_dataset(str(tiny_data / "robot"))
+    eps = experts.load_dataset(str(tiny_data / "robot"))
     keys = {"observation.images.base", "observation.images.wrist", "observation.state", "action",
             "episode_index", "frame_index", "timestamp", "task"}
     assert keys <= set(eps[0]) and bool(eps[0]["success"])
@@ -214,32 +216,32 @@ def test_demo_files_and_corruption(tiny_data, tmp_path):
     bad = tmp_path / "episode_000000.npz"
     bad.write_bytes(open(tiny_data / "robot" / "episode_000000.npz", "rb").read()[:500])
     with pytest.raises(ValueError, match="episode_000000.npz"):
-        xarm_env.load_dataset(str(tmp_path))
+        experts.load_dataset(str(tmp_path))
 
 
 def test_parallel_collection_equals_sequential_and_resumes(tiny_data, tmp_path):
     """The tiny_data demos and ego clips came from two workers; one worker gives the
     same files, and a deleted episode is collected again with the same seed."""
     one = tmp_path / "one"
-    xarm_env.collect_demos(str(one), episodes_per_task=2, progress=False, workers=1)
+    experts.collect_demos(str(one), episodes_per_task=2, progress=False, workers=1)
     ref = json.load(open(tiny_data / "robot" / "info.json"))
     info = json.load(open(one / "info.json"))
     assert info["seeds"] == ref["seeds"] and info["stats"] == ref["stats"]
-    a = xarm_env.load_episode(str(one / "episode_000003.npz"))
-    b = xarm_env.load_episode(str(tiny_data / "robot" / "episode_000003.npz"))
+    a = experts.load_episode(str(one / "episode_000003.npz"))
+    b = experts.load_episode(str(tiny_data / "robot" / "episode_000003.npz"))
     assert np.array_equal(a["action"], b["action"]) and np.array_equal(a["observation.images.base"],
                                                                        b["observation.images.base"])
     os.remove(one / "episode_000003.npz")
-    xarm_env.collect_demos(str(one), episodes_per_task=2, progress=False, workers=2)
+    experts.collect_demos(str(one), episodes_per_task=2, progress=False, workers=2)
     assert json.load(open(one / "info.json"))["seeds"] == ref["seeds"]
-    xarm_env.collect_ego(str(tmp_path / "ego"), episodes=2, progress=False, workers=1)
+    egocentric.collect_ego(str(tmp_path / "ego"), episodes=2, progress=False, workers=1)
     for i in range(2):
-        a, b = (xarm_env.load_episode(str(d / f"episode_{i:06d}.npz")) for d in (tmp_path / "ego", tiny_data / "ego"))
+        a, b = (experts.load_episode(str(d / f"episode_{i:06d}.npz")) for d in (tmp_path / "ego", tiny_data / "ego"))
         assert np.array_equal(a["observation.images.ego"], b["observation.images.ego"])
 
 
 def test_ego_videos_have_hand_masks_and_no_actions(tiny_data):
-    eps = xarm_env.load_dataset(str(tiny_data / "ego"))
+    eps = experts.load_dataset(str(tiny_data / "ego"))
     assert "action" not in eps[0]
     f, m = eps[0]["observation.images.ego"], eps[0]["observation.masks.ego"]
     assert f.shape[1:] == (64, 64, 3) and m.shape == f.shape[:3] and m.any()
@@ -254,17 +256,17 @@ def test_real_video_folder(tmp_path):
         frame[:, i * 5:i * 5 + 20] = 200
         w.write(frame)
     w.release()
-    vids = xarm_env.load_video_folder(str(tmp_path))
+    vids = egocentric.load_video_folder(str(tmp_path))
     assert len(vids) == 1 and vids[0][0].shape == (10, 64, 64, 3) and vids[0][1] is None
     (tmp_path / "broken.mp4").write_bytes(b"not a video")
     with pytest.raises(ValueError, match="broken.mp4"):
-        xarm_env.load_video_folder(str(tmp_path))
+        egocentric.load_video_folder(str(tmp_path))
     with pytest.raises(FileNotFoundError):
-        xarm_env.load_video_folder(str(tmp_path / "empty"))
+        egocentric.load_video_folder(str(tmp_path / "empty"))
 
 
 def test_check_command_json():
-    p = run_script("xarm_env.py", "--check", "--episodes", "1", "--tasks", "drawer", "--json")
+    p = run_script("experts.py", "--check", "--episodes", "1", "--tasks", "drawer", "--json")
     out = json.loads(p.stdout.strip().splitlines()[-1])
     assert out["success"] == {"drawer": 1.0} and out["step_ms"] > 0
 
@@ -284,7 +286,7 @@ def test_expert_pauses_only_while_the_gripper_moves(task):
     and each grip phase ends within 3 steps, on the gripper opening."""
     env = xarm_env.make_env(task)
     env.reset(seed=xarm_env.EVAL_SEED_OFFSET + 7)
-    expert = xarm_env.Expert(env)
+    expert = experts.Expert(env)
     still = 0
     for _ in range(env.max_steps):
         a = expert.act()
@@ -311,13 +313,13 @@ def test_layout_vector_follows_each_object():
     dv = env.layout_vector() - v0
     assert np.allclose(dv, np.eye(9)[3] * 0.01, atol=1e-9)
     q = env.data.qpos[adr + 3:adr + 7].copy()
-    mujoco.mju_mulQuat(env.data.qpos[adr + 3:adr + 7], xarm_env._yaw_quat(math.pi / 2), q)
+    mujoco.mju_mulQuat(env.data.qpos[adr + 3:adr + 7], xarm_env.yaw_quat(math.pi / 2), q)
     mujoco.mj_forward(env.model, env.data)
     assert np.allclose(env.layout_vector() - v0, np.eye(9)[3] * 0.01, atol=1e-6)
 
 
 def test_layouts_command_json():
-    p = run_script("xarm_env.py", "--layouts", "--episodes", "5", "--episodes-per-task", "20", "--json")
+    p = run_script("xarm_env.py", "--layouts", "--episodes", "5", "--train", "20", "--json")
     out = json.loads(p.stdout.strip().splitlines()[-1])
     assert {t: r["dims"] for t, r in out.items()} == {"pick_place": 8, "tower": 9, "drawer": 3, "insert": 5}
     for r in out.values():  # 20 demo layouts leave held-out ones centimetres away, never on top of one
@@ -331,11 +333,11 @@ def test_expert_future_is_the_experts_continuation_and_leaves_the_env_as_it_was(
     env, twin = xarm_env.make_env("insert", masks=False), xarm_env.make_env("insert", masks=False)
     env.reset(seed=xarm_env.EVAL_SEED_OFFSET + 3)
     twin.reset(seed=xarm_env.EVAL_SEED_OFFSET + 3)
-    expert, shadow, twin_expert = xarm_env.Expert(env), xarm_env.Expert(env), xarm_env.Expert(twin)
+    expert, shadow, twin_expert = experts.Expert(env), experts.Expert(env), experts.Expert(twin)
     frames, futures = [env.camera_image("base")], {}
     for t in range(24):
         if t % 8 == 0:
-            futures[t] = xarm_env.expert_future(env, shadow, 8, 2)
+            futures[t] = experts.expert_future(env, shadow, 8, 2)
         shadow.track()
         obs, *_ = env.step(expert.act())
         frames.append(obs["base"])
@@ -353,7 +355,7 @@ def test_a_tracking_expert_follows_a_grasp_closed_early():
     the plan moves on to its grasp (a move that only act() ran would wait for the pose)."""
     env = xarm_env.make_env("pick_place", masks=False)
     env.reset(seed=xarm_env.EVAL_SEED_OFFSET)
-    driver, shadow = xarm_env.Expert(env), xarm_env.Expert(env)
+    driver, shadow = experts.Expert(env), experts.Expert(env)
     for _ in range(4):  # on the way to the block, far from the grasp pose
         shadow.track()
         env.step(driver.act())

@@ -8,6 +8,7 @@ import pytest
 import torch
 
 import evaluate
+import experts
 from experiments import heading, study, tokenizer_probe
 import tokenizer
 import wam
@@ -125,7 +126,7 @@ def test_imagine_and_tokenizer(tiny_runs, tiny_data, tmp_path):
     import cv2
     still = cv2.imread(str(tmp_path / "imagine" / "imagine_pick_place.png"))  # rows real / imagined / mask
     assert still is not None and still.shape[0] == 2 * 3 * 64
-    p = run_script("evaluate.py", "--runs", str(tiny_runs), "--tokenizer", "--data", str(tiny_data), "--json",
+    p = run_script("experiments/tokenizer_probe.py", "--runs", str(tiny_runs), "--data", str(tiny_data), "--json",
                    "--out", str(tmp_path))
     res = _last_json(p)
     keys = {"l1_true", "l1_shuffled", "l1_copy", "mask_iou", "mask_iou_copy", "code_usage", "perplexity"}
@@ -237,7 +238,7 @@ def test_heading_agreement_measures_what_it_says(tiny_runs, tmp_path):
         def predict_action_chunk(self, obs, instruction, generator=None):
             env = xarm_env.make_env(self.task)
             env.reset(seed=self.seed)
-            expert, acts = xarm_env.Expert(env), []
+            expert, acts = experts.Expert(env), []
             for _ in range(self.cfg.horizon):
                 acts.append(expert.act())
                 env.step(acts[-1])
@@ -250,7 +251,7 @@ def test_heading_agreement_measures_what_it_says(tiny_runs, tmp_path):
         policy, blind = heading.heading_agreement({"replay": pol}, "pick_place", [1000000])
         assert policy["replay"] == pytest.approx(sign, abs=1e-6)
         assert blind == pytest.approx(1, abs=1e-6)  # one seed: the mean heading is the expert's own
-    p = run_script("evaluate.py", "--runs", str(tiny_runs), "--heading", "--episodes", "1", "--tasks", "drawer",
+    p = run_script("experiments/heading.py", "--runs", str(tiny_runs), "--episodes", "1", "--tasks", "drawer",
                    "--json", "--out", str(tmp_path))
     res = _last_json(p)
     assert set(res) == {"fast", "joint", "lawa", "blind"} and set(res["lawa"]) == {"held_out", "training"}
@@ -308,9 +309,9 @@ def test_study_runs_and_resumes(tiny_data, tmp_path):
     assert set(res["heading"]) == set(cells) and all(v == pytest.approx(1) for v in res["heading_blind"].values())
     timing = json.load(open(out / "timing.json"))
     assert "perturbations" in timing and any(k.startswith("cell ") for k in timing) and all(v > 0 for v in timing.values())
-    # A rerun (through evaluate.py's alias) finds every job done and trains nothing.
+    # A rerun finds every job done and trains nothing.
     t0 = time.time()
-    p = run_script("evaluate.py", "--study", "--study-budget", "tiny", *args, timeout=300)
+    p = run_script("experiments/study.py", "--budget", "tiny", *args, timeout=300)
     assert "policy" not in p.stderr and time.time() - t0 < 120
 
 
@@ -324,7 +325,7 @@ class _ScriptedPolicy:
         if self.close_at_once:
             return np.array([[[0, 0, 0, 0, 1.0]]], np.float32)
         if self.expert is None:
-            self.expert = xarm_env.Expert(self.envs[-1])
+            self.expert = experts.Expert(self.envs[-1])
         return self.expert.act()[None, None]
 
 

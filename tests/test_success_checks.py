@@ -12,6 +12,7 @@ import mujoco
 import numpy as np
 import pytest
 
+import experts
 import xarm_env
 from xarm_env import BLOCK_HALF, PEG_HALF, PLATE_TOP, TOWER, WALL_HALF
 
@@ -21,7 +22,7 @@ HOLD_OPEN = np.array([0, 0, 0, 0, -1.0], np.float32)
 def _quat(yaw=0.0, roll=0.0):
     """Rz(yaw) Rx(roll) as a (w, x, y, z) quaternion."""
     q = np.zeros(4)
-    mujoco.mju_mulQuat(q, xarm_env._yaw_quat(yaw), np.array([math.cos(roll / 2), math.sin(roll / 2), 0, 0]))
+    mujoco.mju_mulQuat(q, xarm_env.yaw_quat(yaw), np.array([math.cos(roll / 2), math.sin(roll / 2), 0, 0]))
     return q
 
 
@@ -88,7 +89,7 @@ def test_insert_upright_off_the_hole_fails(where):
 
 def test_insert_peg_in_the_hole_but_held_fails_until_released():
     env = _scene("insert", seed=xarm_env.EVAL_SEED_OFFSET + 3)
-    expert = xarm_env.Expert(env)
+    expert = experts.Expert(env)
     held_in_hole = 0
     for _ in range(env.max_steps):
         a = expert.act()
@@ -190,7 +191,7 @@ def test_tower_top_block_held_fails_until_released():
     lowers it onto the middle block and holds it there: a tower in every respect but the
     release, which must not count. Opening then does."""
     env = _scene("tower", seed=xarm_env.EVAL_SEED_OFFSET + 1)
-    expert = xarm_env.Expert(env)
+    expert = experts.Expert(env)
     release = len(expert.plan) - 2  # the last placement's opening phase
     for _ in range(env.max_steps):
         a = expert.act()
@@ -226,7 +227,7 @@ def test_drawer_layouts_turn_and_the_expert_follows():
         yaws.append(env.layout_vector()[2] / xarm_env.CABINET_LEVER)
     assert max(yaws) > math.radians(20) and min(yaws) < -math.radians(20)
     turned = int(np.argmax(np.abs(yaws)))
-    ok, _, _ = xarm_env.run_expert(env, xarm_env.EVAL_SEED_OFFSET + turned)
+    ok, _, _ = experts.run_expert(env, xarm_env.EVAL_SEED_OFFSET + turned)
     assert ok
 
 

@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 import torch
 
+import egocentric
+import files
 import tokenizer as tok
 import train
 
@@ -158,9 +160,8 @@ def test_bad_input(tmp_path):
     with pytest.raises(ValueError, match="no video sources"):
         tok.align_and_weight([])
     (tmp_path / "bad.mp4").write_bytes(b"\x00" * 100)
-    import xarm_env
     with pytest.raises(ValueError, match="bad.mp4"):
-        xarm_env.load_video_folder(str(tmp_path))
+        egocentric.load_video_folder(str(tmp_path))
 
 
 def test_dinov2_loading_path_with_a_stand_in(tmp_path):
@@ -239,7 +240,7 @@ def test_a_checkpoint_from_another_tokenizer_fails_with_one_line(tmp_path):
     state = tok.LatentActionTokenizer(cfg).state_dict()
     state = {k: v for k, v in state.items() if not k.startswith("aux.skip.")}
     path = str(tmp_path / "ckpt.pt")
-    train.save_atomic({"model": state, "config": dataclasses.asdict(cfg), "done": True}, path)
+    files.save_checkpoint({"model": state, "config": dataclasses.asdict(cfg), "done": True}, path)
     with pytest.raises(ValueError, match="does not match this code's tokenizer") as e:
         train.load_tokenizer(path)
     assert "\n" not in str(e.value) and path in str(e.value)

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import torch
 
+import files
 import train
 import wam
 from conftest import ROOT, run_script
@@ -98,7 +99,7 @@ def test_nan_loss_stops_and_keeps_the_last_good_checkpoint(tmp_path):
 
     with pytest.raises(FloatingPointError, match="last good checkpoint"):
         t.fit(10, batch_fn, "nan test")
-    state = train.load_checkpoint(str(tmp_path / "ckpt.pt"))
+    state = files.load_checkpoint(str(tmp_path / "ckpt.pt"))
     assert state["step"] == 4 and all(torch.isfinite(v).all() for v in state["model"].values())
 
 

@@ -701,6 +701,18 @@ def train_policy(cfg):
     return out
 
 
+def policy_tokenizer(policy_path, state):
+    """The tokenizer a LAWA policy trained with: its run directory beside the policy's
+    (runs/<mode>/ckpt.pt -> runs/<tokenizer run>/ckpt.pt), wherever the runs now live and
+    whatever the working directory; the recorded path where no such sibling exists."""
+    recorded = state.get("tokenizer")
+    if not recorded:
+        raise ValueError(f"{policy_path} records no tokenizer (not a lawa policy?)")
+    runs = os.path.dirname(os.path.dirname(os.path.abspath(policy_path)))
+    sibling = os.path.join(runs, os.path.basename(os.path.dirname(recorded)), "ckpt.pt")
+    return sibling if os.path.exists(sibling) else recorded
+
+
 def load_policy(path, device="cpu"):
     """A trained policy (EMA weights) from runs/<mode>/ckpt.pt."""
     state = files.load_checkpoint(path)

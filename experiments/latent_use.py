@@ -163,7 +163,7 @@ def latent_use(runs, tasks, episodes, samples=3, tokenizer_ckpt=""):
         raise FileNotFoundError(f"no LAWA policy at {os.path.join(runs, 'lawa', 'ckpt.pt')}: "
                                 f"train one with python train.py --mode lawa --runs {runs}")
     lawa, state = policies["lawa"]
-    tokenizer = train.load_tokenizer(tokenizer_ckpt or state.get("tokenizer") or os.path.join(runs, "tokenizer", "ckpt.pt"))
+    tokenizer = train.load_tokenizer(tokenizer_ckpt or train.policy_tokenizer(os.path.join(runs, "lawa", "ckpt.pt"), state))
     res = {}
     for task in tasks:
         eps, picks = expert_samples(task, episodes, lawa.cfg.horizon)

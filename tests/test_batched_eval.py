@@ -8,6 +8,7 @@ import pytest
 import torch
 
 import evaluate
+import stats
 import train
 import wam
 import xarm_env
@@ -87,29 +88,29 @@ def test_outcomes_do_not_depend_on_num_envs_or_workers(tiny_runs):
 
 def test_mcnemar_and_paired_difference_known_answers():
     # 8 pairs won by A only, 2 by B only: p = 2 * (C(10,0) + C(10,1) + C(10,2)) / 2^10.
-    assert evaluate.mcnemar_exact(8, 2) == pytest.approx(2 * 56 / 1024)
-    assert evaluate.mcnemar_exact(3, 3) == 1.0 and evaluate.mcnemar_exact(0, 0) == 1.0
+    assert stats.mcnemar_exact(8, 2) == pytest.approx(2 * 56 / 1024)
+    assert stats.mcnemar_exact(3, 3) == 1.0 and stats.mcnemar_exact(0, 0) == 1.0
     rec = lambda task, seed, s: {"task": task, "seed": seed, "success": s}
     a = [rec("t1", i, i < 8) for i in range(10)] + [rec("t2", i, True) for i in range(10)]
     b = [rec("t1", i, i < 3) for i in range(10)] + [rec("t2", i, i < 9) for i in range(10)]
-    d = evaluate.paired_difference(a, b, n_boot=2000)
+    d = stats.paired_difference(a, b, n_boot=2000)
     assert d["t1"]["diff"] == pytest.approx(50) and d["t2"]["diff"] == pytest.approx(10)
     assert d["average"]["diff"] == pytest.approx(30) and d["average"]["a_only"] == 6 and d["average"]["b_only"] == 0
     assert d["average"]["mcnemar_p"] == pytest.approx(2 / 64)
     lo, hi = d["average"]["ci95"]
     assert 5 < lo < 30 < hi < 55
-    same = evaluate.paired_difference(a, a, n_boot=100)
+    same = stats.paired_difference(a, a, n_boot=100)
     assert same["average"]["diff"] == 0 and same["average"]["ci95"] == [0, 0]
     with pytest.raises(ValueError, match="same episodes"):
-        evaluate.paired_difference(a, b[:-1])
+        stats.paired_difference(a, b[:-1])
 
 
 def test_seed_interval_known_answer():
-    r = evaluate.seed_interval([1.0, 2.0, 3.0])  # sd 1, t(2) = 4.303
+    r = stats.seed_interval([1.0, 2.0, 3.0])  # sd 1, t(2) = 4.303
     assert r["mean"] == 2 and r["ci95"] == pytest.approx([2 - 4.303 / 3 ** 0.5, 2 + 4.303 / 3 ** 0.5])
-    assert evaluate.seed_interval([4.0])["ci95"] is None
-    assert evaluate.verdict([0.5, 3], "lawa", "fast") == "lawa > fast"
-    assert evaluate.verdict([-1, 3]).startswith("unsettled")
+    assert stats.seed_interval([4.0])["ci95"] is None
+    assert stats.verdict([0.5, 3], "lawa", "fast") == "lawa > fast"
+    assert stats.verdict([-1, 3]).startswith("unsettled")
 
 
 def test_compare_command(tmp_path):

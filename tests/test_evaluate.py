@@ -10,6 +10,7 @@ import torch
 import evaluate
 import experts
 from experiments import heading, study, tokenizer_probe
+import stats
 import tokenizer
 import wam
 import xarm_env
@@ -17,11 +18,11 @@ from conftest import run_script
 
 
 def test_wilson_interval():
-    lo, hi = evaluate.wilson_interval(5, 10)
+    lo, hi = stats.wilson_interval(5, 10)
     assert abs(lo - 0.2366) < 1e-3 and abs(hi - 0.7634) < 1e-3
-    lo, hi = evaluate.wilson_interval(0, 20)
+    lo, hi = stats.wilson_interval(0, 20)
     assert lo == 0 and abs(hi - 0.1611) < 1e-3
-    lo, hi = evaluate.wilson_interval(20, 20)
+    lo, hi = stats.wilson_interval(20, 20)
     assert hi == 1 and abs(lo - 0.8389) < 1e-3
 
 

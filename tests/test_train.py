@@ -31,9 +31,9 @@ def test_tiny_end_to_end_per_mode(tiny_runs):
         assert cfg["train"]["lr"] == train.DEFAULT_LR["policy"]
         rows = [json.loads(l) for l in open(d / "metrics.jsonl")]
         assert rows and all(np.isfinite(r["loss"]) for r in rows)
-        # The policy stage runs at its own default rate (DEFAULT_LR), not the tokenizer's.
-        steps = train.DEFAULT_STEPS["tiny"]["policy"]
-        assert rows[-1]["lr"] == pytest.approx(train.lr_at(steps - 1, steps, train.DEFAULT_LR["policy"]))
+        # 6 steps, all in the 100-step warm-up: the last (row 6, index 5) at 6/100 of the peak 1e-3.
+        assert train.DEFAULT_STEPS["tiny"]["policy"] == 6 and rows[-1]["step"] == 6
+        assert rows[-1]["lr"] == pytest.approx(6e-5)
         if mode == "lawa":
             assert "loss_latent" in rows[-1]
         else:
@@ -42,12 +42,20 @@ def test_tiny_end_to_end_per_mode(tiny_runs):
         assert (tiny_runs / d / "ckpt.pt").exists()
     assert (tiny_runs / "tokenizer" / "preview.png").exists()
     tok_rows = [json.loads(l) for l in open(tiny_runs / "tokenizer" / "metrics.jsonl")]
-    steps = train.DEFAULT_STEPS["tiny"]["tokenizer"]
-    assert tok_rows[-1]["lr"] == pytest.approx(train.lr_at(steps - 1, steps, train.DEFAULT_LR["tokenizer"]))
+    assert tok_rows[-1]["step"] == 6 and tok_rows[-1]["lr"] == pytest.approx(6e-5)
     # Rebalancing: each pre-training stage gives the robot clips its own share of the samples.
     for stage, share in (("tokenizer", train.TrainConfig.robot_share), ("video", train.TrainConfig.video_robot_share)):
         sources = json.load(open(tiny_runs / stage / "config.json"))["sources"]
         assert "stride" in sources["ego"] and sources["robot"]["weight"] == pytest.approx(share), stage
+
+
+def test_learning_rate_schedule_known_values():
+    """Linear warm-up over 100 steps to the peak, then a cosine down to a tenth of it."""
+    assert train.lr_at(0, 1000, 1.0) == pytest.approx(0.01)
+    assert train.lr_at(99, 1000, 1.0) == pytest.approx(1.0)
+    assert train.lr_at(100, 1000, 1.0) == pytest.approx(1.0)
+    assert train.lr_at(550, 1000, 2.0) == pytest.approx(2.0 * (0.1 + 0.9 * 0.5))
+    assert train.lr_at(1000, 1000, 1.0) == pytest.approx(0.1)
 
 
 def _weights(path, key="model"):
@@ -56,7 +64,7 @@ def _weights(path, key="model"):
 
 def test_resume_gives_the_same_weights(tiny_data, tiny_runs, tmp_path):
     common = ["train.py", "--mode", "fast", "--preset", "tiny", "--data", str(tiny_data), "--runs", str(tiny_runs),
-              "--steps", "8", "--ckpt-every", "100"]
+              "--steps", "8", "--ckpt-every", "100", "--log-every", "1"]
     run_script(*common, "--out", str(tmp_path / "straight"))
     run_script(*common, "--out", str(tmp_path / "resumed"), "--stop-after", "3")
     assert torch.load(tmp_path / "resumed" / "ckpt.pt", weights_only=True)["step"] == 3
@@ -64,8 +72,9 @@ def test_resume_gives_the_same_weights(tiny_data, tiny_runs, tmp_path):
     for key in ("model", "ema"):  # evaluation loads the EMA weights
         a, b = _weights(tmp_path / "straight" / "ckpt.pt", key), _weights(tmp_path / "resumed" / "ckpt.pt", key)
         assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a), key
-    rows = [json.loads(l)["step"] for l in open(tmp_path / "resumed" / "metrics.jsonl")]
-    assert rows == sorted(set(rows))  # no duplicated rows after the resume
+    rows = {d: [json.loads(l) for l in open(tmp_path / d / "metrics.jsonl")] for d in ("straight", "resumed")}
+    assert [r["step"] for r in rows["resumed"]] == list(range(1, 9))  # every step once: none lost or repeated
+    assert [r["loss"] for r in rows["resumed"]] == pytest.approx([r["loss"] for r in rows["straight"]])
 
 
 def test_sigterm_checkpoints_and_resumes(tiny_data, tiny_runs, tmp_path):
@@ -240,3 +249,23 @@ def test_the_ema_checkpoint_carries_the_normalisation(tiny_runs):
 def test_no_code_refresh_after_the_last_step():
     due = [s for s in range(1, 1201) if train.refresh_due(s, 1200, 100)]
     assert due == list(range(100, 1200, 100))  # 11 refreshes; none at step 1200, after the last update
+
+
+def test_a_policys_tokenizer_is_found_beside_it(tmp_path, monkeypatch):
+    """A lawa checkpoint records its tokenizer as runs/<tokenizer run>/ckpt.pt, relative to
+    where it was trained; read from elsewhere (another working directory, the runs moved),
+    the tokenizer beside the policy is the one found, not a stale one under the cwd."""
+    moved = tmp_path / "moved"
+    (moved / "lawa").mkdir(parents=True)
+    (moved / "tokenizer_k32").mkdir()
+    (moved / "tokenizer_k32" / "ckpt.pt").write_bytes(b"")
+    stale = tmp_path / "cwd" / "runs" / "tokenizer_k32"
+    stale.mkdir(parents=True)
+    (stale / "ckpt.pt").write_bytes(b"")
+    monkeypatch.chdir(tmp_path / "cwd")
+    state = {"tokenizer": "runs/tokenizer_k32/ckpt.pt"}
+    assert train.policy_tokenizer(str(moved / "lawa" / "ckpt.pt"), state) == str(moved / "tokenizer_k32" / "ckpt.pt")
+    (moved / "tokenizer_k32" / "ckpt.pt").unlink()  # no sibling: the recorded path
+    assert train.policy_tokenizer(str(moved / "lawa" / "ckpt.pt"), state) == "runs/tokenizer_k32/ckpt.pt"
+    with pytest.raises(ValueError, match="records no tokenizer"):
+        train.policy_tokenizer(str(moved / "lawa" / "ckpt.pt"), {})

@@ -445,11 +445,12 @@ class WorldActionModel(nn.Module):
 
     @torch.no_grad()
     def sample(self, images, words, state, use_cache=True, latent_hook=None, generator=None,
-               need_weights=False, steps=None, latent=None):
+               need_weights=False, steps=None, latent=None, latent_tau=0.0):
         """Euler-integrate the branches this mode denoises at inference from tau = 1
         to 0. latent_hook(y) perturbs the model-visible latent state (Table 3).
-        latent: clean latent actions l (B, F, L, d_q) in codebook units, shown at tau = 0
-        at every step in place of the imagined ones and not denoised (Table 3's oracle).
+        latent: latent actions l (B, F, L, d_q) in codebook units shown in place of the
+        imagined ones at every step, at flow time latent_tau (0: clean, Table 3's oracle;
+        1: as pure noise), and not denoised.
         generator: one torch.Generator for the batch, or a list of one per row, so that
         a row's noise does not depend on which other rows share its batch.
         Returns {branch: clean sample}, plus last-step attention if asked."""
@@ -477,7 +478,7 @@ class WorldActionModel(nn.Module):
             last = need_weights and i == steps - 1
             tau = {b: torch.full((B,), 1.0 - i / steps, device=dev) for b in branches}
             if latent is not None:
-                tau["latent"] = torch.zeros(B, device=dev)
+                tau["latent"] = torch.full((B,), float(latent_tau), device=dev)
             v, w = self.denoise_step(visible, cache, tau, use_cache, last)
             weights = w if last else weights
             y = {**y, **{b: y[b] - (1.0 / steps) * v[b] for b in branches}}  # Euler: dtau = -1/steps

@@ -1,21 +1,20 @@
 """Does LAWA's action expert use its latent intention? An open-loop diagnostic beside
 Table 3 (Experiments, "Inference-time latent-action perturbation").
 
-  python experiments/latent_use.py --runs runs          # 25 s (LAWA alone) to 40 s (all three modes), faster 2-core machine
+  python experiments/latent_use.py --runs runs          # 1-2 min (LAWA alone) to 3-4 min (all three modes)
 
 Table 3 perturbs the latents during whole rollouts, where a success rate hides how
 much the actions moved. Here the expert replays held-out layouts (seeds from
 EVAL_SEED_OFFSET + 7000, with the demos' action noise), and each policy's first
 chunk at every third step is compared with the expert's next H actions (mean squared
 error of dx, dy, dz, averaged over --samples draws of the flow noise). LAWA's action
-expert is run with five model-visible latent states:
+expert is run through wam.sample with four model-visible latent states:
 
   imagined   the paper's inference: latents and actions denoised together
-  oracle     the frozen tokenizer's latents of the true future clip, noised to the
-             current tau as in training (an upper bound on what an intention gives)
-  shuffled   the oracle latents of another sample of the batch (a wrong intention)
-  noise      pure noise held at tau = 1 (no intention: how the action expert does alone)
-  sequential latents denoised first, then actions beside the clean imagined latents
+  oracle     the frozen tokenizer's latents of the true future clip, given clean at
+             tau = 0, as Table 3's oracle row gives them (what a perfect intention buys)
+  shuffled   the oracle latents of another sample of the batch, clean (a wrong intention)
+  noise      pure noise shown at tau = 1 (no intention: how the action expert does alone)
 
 If `oracle` is far below `noise`, the intention carries information the actions use;
 if `imagined` sits at `noise`, the imagined latents add nothing. Fast-WAM and
@@ -45,7 +44,7 @@ import train  # noqa: E402  (after the path: run as python experiments/latent_us
 import wam  # noqa: E402
 import xarm_env  # noqa: E402
 
-VARIANTS = ("imagined", "oracle", "shuffled", "noise", "sequential")
+VARIANTS = ("imagined", "oracle", "shuffled", "noise")
 FIRST_SEED = xarm_env.EVAL_SEED_OFFSET + 7000  # held-out layouts, apart from evaluate.py's first seeds
 
 
@@ -63,40 +62,22 @@ def expert_samples(task, episodes, horizon, every=3, noise=0.1):
 
 
 @torch.no_grad()
-def lawa_actions(model, cache, variant, latent, generator):
-    """LAWA's sampled action chunk (B, H, A) with the given model-visible latent state,
-    and the imagined latents (B, F*L, d_q, normalised) where the variant denoises them.
-    latent: the normalised oracle latents (B, F*L, d_q) for oracle / shuffled."""
+def lawa_actions(model, inputs, variant, latent, generator):
+    """LAWA's sampled action chunk (B, H, A) through wam.sample with the given
+    model-visible latent state, and the imagined latents (B, F*L, d_q, normalised) for
+    `imagined`. inputs: (images, words, state); latent (B, F*L, d_q), normalised: the
+    true latents (oracle), another sample's (shuffled), or N(0, 1) noise (noise)."""
     if variant not in VARIANTS:
         raise ValueError(f"unknown variant {variant!r}; choose from {', '.join(VARIANTS)}")
     cfg = model.cfg
-    B, S = cache["ctx"].shape[0], cfg.denoise_steps
-    # Drawn in wam.sample's order, so that `imagined` is exactly the policy's own sample.
-    y_l = torch.randn(B, cfg.video_frames * cfg.latent_tokens, cfg.code_dim, generator=generator)
-    y_a = torch.randn(B, cfg.horizon, cfg.action_dim, generator=generator)
-    eps = torch.randn(y_l.shape, generator=generator)
-    ones, zeros = torch.ones(B), torch.zeros(B)
-
-    def velocity(y, taus):  # Eq. (3)'s v_hat, each branch at its own flow time
-        return model.denoise_step(y, cache, taus)[0]
-
-    if variant == "sequential":  # the latents never see the actions (the mask), so they can go first
-        for i in range(S):
-            y_l = y_l - velocity({"latent": y_l, "action": y_a}, {"latent": ones * (1 - i / S), "action": ones})["latent"] / S
-    for i in range(S):
-        tau = ones * (1 - i / S)
-        if variant == "imagined":
-            v = velocity({"latent": y_l, "action": y_a}, {"latent": tau, "action": tau})
-            y_l = y_l - v["latent"] / S
-        elif variant in ("oracle", "shuffled"):
-            t = 1 - i / S
-            v = velocity({"latent": (1 - t) * latent + t * eps, "action": y_a}, {"latent": tau, "action": tau})
-        elif variant == "noise":
-            v = velocity({"latent": eps, "action": y_a}, {"latent": ones, "action": tau})
-        else:  # sequential
-            v = velocity({"latent": y_l, "action": y_a}, {"latent": zeros, "action": tau})
-        y_a = y_a - v["action"] / S
-    return y_a, (y_l if variant in ("imagined", "sequential") else None)
+    units = lambda y: (y * model.latent_std + model.latent_mean).view(-1, cfg.video_frames, cfg.latent_tokens,
+                                                                       cfg.code_dim)  # normalised -> codebook
+    if variant == "imagined":
+        out = model.sample(*inputs, generator=generator)
+        return out["action"], ((out["latent"] - model.latent_mean) / model.latent_std).flatten(1, 2)
+    if variant == "noise":  # pure noise, shown as such (tau = 1)
+        return model.sample(*inputs, generator=generator, latent=units(latent), latent_tau=1.0)["action"], None
+    return model.sample(*inputs, generator=generator, latent=units(latent))["action"], None
 
 
 TAU_BINS = (0.1, 0.3, 0.5, 0.7, 0.9)  # flow times at which tau_bin_losses evaluates Eq. (3)
@@ -180,12 +161,12 @@ def latent_use(runs, tasks, episodes, samples=3, tokenizer_ckpt=""):
             x = batch_inputs(model, eps, picks)[:3]
             row[mode] = float(np.mean([chunk_error(model.sample(*x, generator=torch.Generator().manual_seed(k))
                                                    ["action"], target) for k in range(samples)]))
-        cache = lawa.encode_observation(images, words, st)
         for v in VARIANTS:
             errs, accs = [], []
             for k in range(samples):
-                act, lat_hat = lawa_actions(lawa, cache, v, shuffled if v == "shuffled" else oracle,
-                                            torch.Generator().manual_seed(k))
+                given = {"shuffled": shuffled, "noise": torch.randn(oracle.shape, generator=torch.Generator().manual_seed(
+                    1000 + k))}.get(v, oracle)
+                act, lat_hat = lawa_actions(lawa, (images, words, st), v, given, torch.Generator().manual_seed(k))
                 errs.append(chunk_error(act, target))
                 if v == "imagined":
                     accs.append(code_accuracy(lawa, tokenizer, lat_hat, codes))
@@ -197,6 +178,7 @@ def latent_use(runs, tasks, episodes, samples=3, tokenizer_ckpt=""):
         row["code_shuffled"] = code_accuracy(lawa, tokenizer, shuffled, codes)
         row["code_majority"] = majority_accuracy(codes)
         full = torch.as_tensor(np.stack([eps[e]["action"][t:t + lawa.cfg.horizon] for e, t in picks])).float()
+        cache = lawa.encode_observation(images, words, st)
         row["tau_bins"] = tau_bin_losses(lawa, cache, oracle, full, torch.Generator().manual_seed(0))
         res[task] = row
         print(task, {k: round(x, 4) for k, x in row.items() if k != "tau_bins"}, file=sys.stderr, flush=True)

@@ -82,9 +82,9 @@ def test_success_table_outputs_and_determinism(tiny_runs, tmp_path):
     assert a == b
 
 
-def test_latency_option():
+def test_latency_option(tmp_path):
     p = run_script("evaluate.py", "--latency", "--latency-chunks", "5", "--latency-batch", "2", "--runs",
-                   "/nonexistent", "--json", "--out", "/tmp/lawa_latency_test")
+                   "/nonexistent", "--json", "--out", str(tmp_path))
     res = _last_json(p)
     assert set(res) == {"b1", "b2"}
     keys = {f"{m}_{u}" for m in ("fast", "joint", "lawa") for u in ("ms", "gflop", "obs_ms", "step_ms", "step_ops")}
@@ -137,8 +137,9 @@ def test_imagine_and_tokenizer(tiny_runs, tiny_data, tmp_path):
 
 
 def test_latent_use_diagnostic(tiny_runs, tmp_path):
-    """experiments/latent_use.py: its `imagined` variant is exactly LAWA's own sample, the
-    other variants change the chunk, and the script writes one row per task."""
+    """experiments/latent_use.py: the variants show what they name (the true latents
+    clean, another sample's, noise as noise), the tau-bin losses separate a clean from a
+    noised intention, and the script writes one row per task."""
     import train
     from experiments import latent_use
     # A LAWA whose adaLN gates are not near zero (as they are after a few tiny training
@@ -151,19 +152,31 @@ def test_latent_use_diagnostic(tiny_runs, tmp_path):
             p.add_(0.05 * torch.randn_like(p))
     eps, picks = latent_use.expert_samples("drawer", 1, lawa.cfg.horizon)
     images, words, st, target = latent_use.batch_inputs(lawa, eps, picks[:4])
-    cache = lawa.encode_observation(images, words, st)
-    own = lawa.sample(images, words, st, generator=torch.Generator().manual_seed(3))["action"]
+    own = lawa.sample(images, words, st, generator=torch.Generator().manual_seed(3))
     latent = torch.randn(4, lawa.cfg.video_frames * lawa.cfg.latent_tokens, lawa.cfg.code_dim)
-    runs = {v: latent_use.lawa_actions(lawa, cache, v, latent, torch.Generator().manual_seed(3))
+    runs = {v: latent_use.lawa_actions(lawa, (images, words, st), v, latent, torch.Generator().manual_seed(3))
             for v in latent_use.VARIANTS}
-    assert torch.allclose(runs["imagined"][0], own, atol=1e-6)
-    assert all(not torch.allclose(runs[v][0], own, atol=1e-4) for v in latent_use.VARIANTS if v != "imagined")
-    assert target.shape == own.shape
-    # The imagined latents are the policy's own, and the code accuracy knows its answers:
-    # the true codes score 1, the true codes shifted to other entries score 0.
+    assert torch.equal(runs["imagined"][0], own["action"]) and target.shape == own["action"].shape
+    # One latent tensor shown clean (oracle, shuffled: the caller picks which) or as noise (tau = 1).
+    assert torch.equal(runs["oracle"][0], runs["shuffled"][0])
+    assert not torch.allclose(runs["noise"][0], runs["oracle"][0], atol=1e-4)
+    assert not torch.allclose(runs["oracle"][0], own["action"], atol=1e-4)
     imagined = runs["imagined"][1] * lawa.latent_std + lawa.latent_mean
-    own_lat = lawa.sample(images, words, st, generator=torch.Generator().manual_seed(3))["latent"]
-    assert torch.allclose(imagined, own_lat.flatten(1, 2), atol=1e-5)
+    assert torch.allclose(imagined, own["latent"].flatten(1, 2), atol=1e-5)
+    # tau_bin_losses on a stand-in expert whose velocities are exact where its inputs
+    # say so: the latent's always, the action's only beside the clean true latent.
+    truth = {"latent": latent, "action": target}
+
+    def denoise_step(y, cache, taus):
+        v = {"latent": (y["latent"] - latent) / taus["latent"].clamp(min=1e-6).view(-1, 1, 1)}
+        clean = bool((taus["latent"] == 0).all()) and torch.equal(y["latent"], latent)
+        v["action"] = (y["action"] - target) / taus["action"].view(-1, 1, 1) if clean else torch.zeros_like(target)
+        return v, None
+    stand_in = type("StandIn", (), {"denoise_step": staticmethod(denoise_step)})()
+    bins = latent_use.tau_bin_losses(stand_in, None, truth["latent"], truth["action"], torch.Generator().manual_seed(0))
+    for tau, row in bins.items():
+        assert row["latent"] == pytest.approx(0, abs=1e-8) and row["action_clean"] == pytest.approx(0, abs=1e-8)
+        assert row["action"] > 0.5 and row["action_noise"] > 0.5, tau  # v = eps - a, not predicted: ~E|eps - a|^2
     tok = tokenizer.LatentActionTokenizer(train.model_configs(train.TrainConfig(preset="tiny"), [])[0])
     codes = tok.nsvq.codes()
     idx = torch.randint(0, len(codes), latent.shape[:2], generator=torch.Generator().manual_seed(0))
@@ -176,8 +189,9 @@ def test_latent_use_diagnostic(tiny_runs, tmp_path):
                "--samples", "1", "--out", str(tmp_path))
     res = json.load(open(tmp_path / "latent_use.json"))
     assert set(res) == {"drawer"}
-    columns = {"fast", "joint", "code_imagined", "code_shuffled", "code_majority"}
+    columns = {"fast", "joint", "code_imagined", "code_shuffled", "code_majority", "tau_bins"}
     assert columns | {f"lawa_{v}" for v in latent_use.VARIANTS} <= set(res["drawer"])
+    assert set(res["drawer"]["tau_bins"]) == {str(t) for t in latent_use.TAU_BINS}
 
 
 def _probe_episodes(n=20, T=30, seed=0):

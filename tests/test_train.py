@@ -3,6 +3,7 @@ DDP with two CPU processes, bad options."""
 import dataclasses
 import json
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -113,12 +114,18 @@ def test_nan_loss_stops_and_keeps_the_last_good_checkpoint(tmp_path):
 
 
 def test_torchrun_two_cpu_processes(tiny_data, tiny_runs, tmp_path):
+    """Two DDP processes train one run: it finishes, and rank 0 alone writes its log (every step once)."""
+    with socket.socket() as sock:  # a free port: concurrent test runs must not collide
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
     p = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port",
-                        "29517", "train.py", "--mode", "fast", "--preset", "tiny", "--data", str(tiny_data),
-                        "--runs", str(tiny_runs), "--out", str(tmp_path / "ddp")],
+                        str(port), "train.py", "--mode", "fast", "--preset", "tiny", "--data", str(tiny_data),
+                        "--runs", str(tiny_runs), "--out", str(tmp_path / "ddp"), "--log-every", "1"],
                        cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr[-3000:]
     assert torch.load(tmp_path / "ddp" / "ckpt.pt", weights_only=True)["done"]
+    steps = [json.loads(l)["step"] for l in open(tmp_path / "ddp" / "metrics.jsonl")]
+    assert steps == list(range(1, train.DEFAULT_STEPS["tiny"]["policy"] + 1))
 
 
 @pytest.mark.parametrize("args,message", [

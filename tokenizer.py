@@ -592,7 +592,7 @@ class ClipSampler:
 
 
 # ----------------------------------------------------------------------------
-# Held-out evaluation (evaluate.py --tokenizer)
+# Held-out evaluation (experiments/tokenizer_probe.py)
 # ----------------------------------------------------------------------------
 @torch.no_grad()
 def evaluate_tokenizer(model, sampler, batches=8, batch_size=32):

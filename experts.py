@@ -193,6 +193,7 @@ class Expert:
             self.stage += 1
 
     def snapshot(self):
+        """Where the plan stands (phase, fumble phase, what started phases fixed), for restore()."""
         return self.stage, self.fumble_stage, dict(self.memo)
 
     def restore(self, snap):

@@ -8,13 +8,12 @@ row of its Table 3 (the expert's noise-free future from a policy's live state).
   * `run_expert` (DART labels: the expert's action recorded, a noisy one executed),
     `expert_future` (the look-ahead, the simulator put back afterwards);
   * demos on disk with LeRobot's key names, one file per episode, collected in
-    worker processes and resumable, and their loader.
+    worker processes and resumable (files.load_dataset reads them back).
 
     python experts.py --check --episodes 40                 # every expert's success on held-out seeds
     python experts.py --collect --episodes-per-task 200     # the demos train.py would collect
 """
 import argparse
-import glob
 import json
 import math
 import os
@@ -278,7 +277,7 @@ def run_expert(env, seed, noise=0.0, record=False, fumble=0.0):
 
 
 # ----------------------------------------------------------------------------
-# Robot demonstrations on disk (LeRobot key names), and their loader
+# Robot demonstrations on disk (LeRobot key names)
 # ----------------------------------------------------------------------------
 _progress = None  # episodes done, shared with collect_demos' progress bar
 
@@ -315,7 +314,7 @@ def _collect_task(job):
     for k in range(n):
         path = os.path.join(out_dir, f"episode_{first_index + k:06d}.npz")
         if os.path.exists(path):
-            ep = load_episode(path)
+            ep = files.load_episode(path)
             if str(ep["task"][0]) != task:
                 raise ValueError(f"{path} holds task {ep['task'][0]!r}, expected {task!r}: "
                                  f"delete {out_dir} and collect again")
@@ -386,25 +385,6 @@ def collect_demos(out_dir="data/robot", episodes_per_task=200, tasks=xarm_env.TA
     return n
 
 
-def load_episode(path):
-    """One episode file as a dict of arrays; a corrupt or truncated file raises."""
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            return {k: z[k] for k in z.files}
-    except Exception as e:
-        raise ValueError(f"corrupt or truncated episode file {path}: {e}") from None
-
-
-def load_dataset(root):
-    """All episodes of a data folder, sorted by episode index."""
-    # A write killed outright (SIGKILL) can leave its temporary file: never an episode.
-    paths = sorted(p for p in glob.glob(os.path.join(root, "episode_*.npz")) if not p.endswith(".tmp.npz"))
-    if not paths:
-        raise FileNotFoundError(f"no episode_*.npz files in {root}")
-    return [load_episode(p) for p in paths]
-
-
-
 # ----------------------------------------------------------------------------
 # Command line: --check and --collect
 # ----------------------------------------------------------------------------
@@ -436,10 +416,10 @@ def main(argv=None):
     p.add_argument("--out", default="data", help="--collect: data root")
     p.add_argument("--json", action="store_true", help="print a JSON summary as the last line")
     a = p.parse_args(argv)
-    tasks = [t for t in a.tasks.split(",") if t]
-    bad = [t for t in tasks if t not in xarm_env.TASKS]
-    if bad:
-        p.error(f"unknown task(s) {bad}; choose from {', '.join(xarm_env.TASKS)}")
+    try:
+        tasks = xarm_env.parse_tasks(a.tasks)
+    except ValueError as e:
+        p.error(str(e))
     if a.check:
         res, step_ms = check_experts(a.episodes, xarm_env.EVAL_SEED_OFFSET if a.seed is None else a.seed, tasks)
         print(f"{'task':<12}{'expert success':>16}")

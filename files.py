@@ -3,6 +3,7 @@ half-written file, and a failed write leaves nothing behind), JSON and text,
 arrays, checkpoints and figures. A leaf: it imports no file of this project, and
 every other file may import it."""
 import contextlib
+import glob
 import json
 import os
 import sys
@@ -49,6 +50,24 @@ def read_json(path):
 def save_npz(path, **arrays):
     with atomic_path(path) as tmp:
         np.savez_compressed(tmp, **arrays)
+
+
+def load_episode(path):
+    """One episode file (a demo or a video clip, one .npz) as a dict of arrays; a corrupt or truncated file raises."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except Exception as e:
+        raise ValueError(f"corrupt or truncated episode file {path}: {e}") from None
+
+
+def load_dataset(root):
+    """All episodes of a data folder (data/robot, data/ego), sorted by episode index."""
+    # A write killed outright (SIGKILL) can leave its temporary file: never an episode.
+    paths = sorted(p for p in glob.glob(os.path.join(root, "episode_*.npz")) if not p.endswith(".tmp.npz"))
+    if not paths:
+        raise FileNotFoundError(f"no episode_*.npz files in {root}")
+    return [load_episode(p) for p in paths]
 
 
 def save_checkpoint(obj, path):

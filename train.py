@@ -370,11 +370,11 @@ def load_sources(robot_dir="data/robot", ego_dir="data/ego", video_dirs=(), spli
         n_val = max(1, int(round(len(items) * val_fraction))) if len(items) > 1 else 0
         return items[:len(items) - n_val] if split == "train" else items[len(items) - n_val:]
 
-    robot = split_eps(robot_episodes if robot_episodes is not None else experts.load_dataset(robot_dir))
+    robot = split_eps(robot_episodes if robot_episodes is not None else files.load_dataset(robot_dir))
     sources.append(tok.Source("robot", [e[f"observation.images.{camera}"] for e in robot],
                               [e[f"observation.masks.{camera}"] for e in robot], is_robot=True))
     if use_ego and ego_dir and ego_fraction > 0:
-        ego = split_eps(experts.load_dataset(ego_dir))
+        ego = split_eps(files.load_dataset(ego_dir))
         ego = ego[:max(1, int(round(len(ego) * ego_fraction)))]
         sources.append(tok.Source("ego", [e["observation.images.ego"] for e in ego],
                                   [e["observation.masks.ego"] for e in ego]))
@@ -650,7 +650,7 @@ def train_policy(cfg):
     out = run_dir(cfg)
     steps = cfg.steps or DEFAULT_STEPS[cfg.preset]["policy"]
     robot, _ = ensure_data(cfg)
-    episodes = select_demos(experts.load_dataset(robot), cfg.data_fraction)
+    episodes = select_demos(files.load_dataset(robot), cfg.data_fraction)
     extra = {"config": asdict(wcfg), "train": json.dumps(asdict(cfg))}
     latents = None
     if cfg.mode == "lawa":

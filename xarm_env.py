@@ -821,6 +821,15 @@ def is_descendant(m, body, ancestor):
     return ancestor == 0
 
 
+def parse_tasks(spec):
+    """'pick_place,drawer' -> ['pick_place', 'drawer']; an unknown name raises ValueError, naming it."""
+    tasks = [t for t in spec.split(",") if t]
+    for t in tasks:
+        if t not in TASKS:
+            raise ValueError(f"unknown task {t!r}; choose from {', '.join(TASKS)}")
+    return tasks
+
+
 def make_env(task, **options):
     """Build one task's env: make_env("tower", perturbation="camera", severity=0.5)."""
     return XArmEnv(task=task, **options)
@@ -861,10 +870,10 @@ def main(argv=None):
     p.add_argument("--tasks", default=",".join(TASKS), help="comma-separated task names")
     p.add_argument("--json", action="store_true", help="print a JSON summary as the last line")
     a = p.parse_args(argv)
-    tasks = [t for t in a.tasks.split(",") if t]
-    bad = [t for t in tasks if t not in TASKS]
-    if bad:
-        p.error(f"unknown task(s) {bad}; choose from {', '.join(TASKS)}")
+    try:
+        tasks = parse_tasks(a.tasks)
+    except ValueError as e:
+        p.error(str(e))
     if not a.layouts:
         p.error("choose --layouts (experts: python experts.py --check; demos: python experts.py --collect)")
     res = layout_distances(tasks, train=a.train, held_out=a.episodes)

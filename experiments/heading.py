@@ -78,10 +78,10 @@ def main(argv=None):
     p.add_argument("--out", default="", help="output directory (default <runs>/eval)")
     p.add_argument("--json", action="store_true", help="print a JSON summary as the last line")
     a = p.parse_args(argv)
-    tasks = [t for t in a.tasks.split(",") if t]
-    for t in tasks:
-        if t not in xarm_env.TASKS:
-            p.error(f"unknown task {t!r}; choose from {', '.join(xarm_env.TASKS)}")
+    try:
+        tasks = xarm_env.parse_tasks(a.tasks)
+    except ValueError as e:
+        p.error(str(e))
     if a.episodes < 1:
         p.error("--episodes must be >= 1")
     out = a.out or os.path.join(a.runs, "eval")

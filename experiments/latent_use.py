@@ -218,10 +218,10 @@ def main(argv=None):
     p.add_argument("--tokenizer-ckpt", default="", help="tokenizer for the oracle (default: the one LAWA trained with)")
     p.add_argument("--out", default="", help="output directory (default <runs>/eval)")
     a = p.parse_args(argv)
-    tasks = [t for t in a.tasks.split(",") if t]
-    for t in tasks:
-        if t not in xarm_env.TASKS:
-            p.error(f"unknown task {t!r}; choose from {', '.join(xarm_env.TASKS)}")
+    try:
+        tasks = xarm_env.parse_tasks(a.tasks)
+    except ValueError as e:
+        p.error(str(e))
     if a.episodes < 1 or a.samples < 1:
         p.error("--episodes and --samples must be >= 1")
     try:

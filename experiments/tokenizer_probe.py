@@ -22,7 +22,6 @@ import numpy as np
 import torch
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # the repository root
-import experts  # noqa: E402
 import files  # noqa: E402
 import tokenizer as tok  # noqa: E402  (after the path: run as python experiments/tokenizer_probe.py)
 import train  # noqa: E402
@@ -35,7 +34,7 @@ def tokenizer_metrics(path, data="data", batches=8):
     model = train.load_tokenizer(path)
     state = files.load_checkpoint(path)
     trained = json.loads(state.get("sources", "{}"))
-    episodes = experts.load_dataset(os.path.join(data, "robot"))  # read once: the val clips and the probe
+    episodes = files.load_dataset(os.path.join(data, "robot"))  # read once: the val clips and the probe
     sources = train.load_sources(os.path.join(data, "robot"), os.path.join(data, "ego"), split="val",
                                  use_ego="ego" in trained, robot_episodes=episodes)
     for s in sources:  # the strides and weights the tokenizer was trained with

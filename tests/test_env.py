@@ -10,6 +10,7 @@ from gymnasium.utils.env_checker import check_env
 
 import egocentric
 import experts
+import files
 import xarm_env
 from conftest import run_script
 
@@ -206,7 +207,7 @@ def test_bad_actions_and_options():
 def test_demo_files_and_corruption(tiny_data, tmp_path):
     info = json.load(open(tiny_data / "robot" / "info.json"))
     assert info["episodes"] == 2 * len(xarm_env.TASKS)
-    eps = experts.load_dataset(str(tiny_data / "robot"))
+    eps = files.load_dataset(str(tiny_data / "robot"))
     keys = {"observation.images.base", "observation.images.wrist", "observation.state", "action",
             "episode_index", "frame_index", "timestamp", "task"}
     assert keys <= set(eps[0]) and bool(eps[0]["success"])
@@ -216,7 +217,7 @@ def test_demo_files_and_corruption(tiny_data, tmp_path):
     bad = tmp_path / "episode_000000.npz"
     bad.write_bytes(open(tiny_data / "robot" / "episode_000000.npz", "rb").read()[:500])
     with pytest.raises(ValueError, match="episode_000000.npz"):
-        experts.load_dataset(str(tmp_path))
+        files.load_dataset(str(tmp_path))
 
 
 def test_parallel_collection_equals_sequential_and_resumes(tiny_data, tmp_path):
@@ -227,8 +228,8 @@ def test_parallel_collection_equals_sequential_and_resumes(tiny_data, tmp_path):
     ref = json.load(open(tiny_data / "robot" / "info.json"))
     info = json.load(open(one / "info.json"))
     assert info["seeds"] == ref["seeds"] and info["stats"] == ref["stats"]
-    a = experts.load_episode(str(one / "episode_000003.npz"))
-    b = experts.load_episode(str(tiny_data / "robot" / "episode_000003.npz"))
+    a = files.load_episode(str(one / "episode_000003.npz"))
+    b = files.load_episode(str(tiny_data / "robot" / "episode_000003.npz"))
     assert np.array_equal(a["action"], b["action"]) and np.array_equal(a["observation.images.base"],
                                                                        b["observation.images.base"])
     os.remove(one / "episode_000003.npz")
@@ -236,12 +237,12 @@ def test_parallel_collection_equals_sequential_and_resumes(tiny_data, tmp_path):
     assert json.load(open(one / "info.json"))["seeds"] == ref["seeds"]
     egocentric.collect_ego(str(tmp_path / "ego"), episodes=2, progress=False, workers=1)
     for i in range(2):
-        a, b = (experts.load_episode(str(d / f"episode_{i:06d}.npz")) for d in (tmp_path / "ego", tiny_data / "ego"))
+        a, b = (files.load_episode(str(d / f"episode_{i:06d}.npz")) for d in (tmp_path / "ego", tiny_data / "ego"))
         assert np.array_equal(a["observation.images.ego"], b["observation.images.ego"])
 
 
 def test_ego_videos_have_hand_masks_and_no_actions(tiny_data):
-    eps = experts.load_dataset(str(tiny_data / "ego"))
+    eps = files.load_dataset(str(tiny_data / "ego"))
     assert "action" not in eps[0]
     f, m = eps[0]["observation.images.ego"], eps[0]["observation.masks.ego"]
     assert f.shape[1:] == (64, 64, 3) and m.shape == f.shape[:3] and m.any()

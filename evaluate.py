@@ -209,7 +209,8 @@ class Episode:
         return {"success": self.success, "steps": self.t, "unstable": self.unstable,
                 "frames": self.frames if self.record else None,
                 "close_xy_mm": None if self.close_xy is None else round(1000 * self.close_xy, 1),
-                "moved_mm": round(1000 * self.moved, 1), "stage": self.stage}
+                "moved_mm": round(1000 * self.moved, 1), "stage": self.stage,
+                "end_mm": [round(1000 * float(v), 1) for v in self.obs["state"][:3]]}  # where the tool centre stopped
 
 
 def rollouts(model, task, seeds, perturbation="none", severity=1.0, latent_hook=None, record=(),
@@ -221,7 +222,7 @@ def rollouts(model, task, seeds, perturbation="none", severity=1.0, latent_hook=
     `workers`. latent_hook: generators -> hook (Table 3). oracle: base-camera futures
     (n, F+1, H, W, 3) uint8 -> latent actions (n, F, L, d_q), given to the policy clean in
     place of its own (Table 3's oracle row; see oracle_latents). record: seeds to keep frames
-    of. timing: a dict that collects policy / env / render seconds. pool: an EnvPool
+    of. timing: a dict that collects policy / env / render (/ oracle) seconds. pool: an EnvPool
     of this perturbation to reuse (else one is made and closed). Returns results in
     the order of `seeds`."""
     seeds, n = list(seeds), max(1, min(num_envs or NUM_ENVS, len(seeds)))
@@ -247,10 +248,11 @@ def rollouts(model, task, seeds, perturbation="none", severity=1.0, latent_hook=
             t1 = time.perf_counter()
             live = [i for i in range(n) if slots[i] is not None]
             latent = None
-            if oracle is not None:
+            if oracle is not None:  # the expert's look-ahead and its tokenization, outside the policy's time
                 cfg = model.cfg
                 futures = pool.run({i: (task, "future", (cfg.horizon, cfg.video_stride)) for i in live})
                 latent = oracle(np.stack([futures[i]["future"] for i in live]))
+            t_oracle = time.perf_counter()
             chunks = policy_chunks(model, [slots[i].obs for i in live], [slots[i].generator for i in live], latent_hook,
                                    latent)
             t2 = time.perf_counter()
@@ -266,7 +268,9 @@ def rollouts(model, task, seeds, perturbation="none", severity=1.0, latent_hook=
                             on_done(results[slots[i].seed])
                         slots[i] = None
             t3 = time.perf_counter()
-            clock["policy_s"] = clock.get("policy_s", 0.0) + t2 - t1
+            clock["policy_s"] = clock.get("policy_s", 0.0) + t2 - t_oracle
+            if oracle is not None:
+                clock["oracle_s"] = clock.get("oracle_s", 0.0) + t_oracle - t1
             clock["env_s"] = clock.get("env_s", 0.0) + (t1 - t0) + (t3 - t2)
             clock["policy_calls"] = clock.get("policy_calls", 0) + 1
             clock["policy_rows"] = clock.get("policy_rows", 0) + len(live)
@@ -398,7 +402,8 @@ def _records(mode, task, seeds, results, recorded, videos_dir, perturbation):
             write_stills(name + ".png", r["frames"])
         records.append({"mode": mode, "task": task, "seed": seed, "success": bool(r["success"]),
                         "steps": r["steps"], "unstable": r["unstable"], "perturbation": perturbation,
-                        "close_xy_mm": r["close_xy_mm"], "moved_mm": r["moved_mm"], "stage": r["stage"]})
+                        "close_xy_mm": r["close_xy_mm"], "moved_mm": r["moved_mm"], "stage": r["stage"],
+                        "end_mm": r["end_mm"]})
     return records
 
 
@@ -686,6 +691,39 @@ def figure4(a, out):
     return {"written": written}
 
 
+def intervention_rows(model, tasks, episodes, seed0, rows, sigma=1.0, **rollout):
+    """Table 3's rollouts: one LAWA policy on the same seeds for each row ("unperturbed"
+    or one of INTERVENTIONS). Returns its records (each naming its row) and {row: SR %}."""
+    hooks = latent_hooks(model.cfg, sigma)
+    oracle = None
+    if "oracle" in rows:  # the tokenizer the policy was trained on, found beside it
+        path = model.source["path"]
+        oracle = oracle_latents(train.load_tokenizer(train.policy_tokenizer(path, files.load_checkpoint(path))))
+    records, summary = [], {}
+    for name in rows:
+        recs = evaluate_success({"lawa": model}, tasks, episodes, seed0, latent_hook=hooks.get(name),
+                                desc=f"lawa {name}", oracle=oracle if name == "oracle" else None, **rollout)
+        for r in recs:
+            r["intervention"] = name
+        records += recs
+        summary[name] = aggregate(recs)["lawa"]["average"]["pc_success"]
+    return records, summary
+
+
+def perturbation_rows(models, tasks, episodes, seed0, perturbations, severity=1.0, **rollout):
+    """Table 2's rollouts: every mode under each perturbation, on the same seeds.
+    Returns the records and {mode: {perturbation: SR %, "total": SR % over all}}."""
+    records, summary = [], {}
+    for x in perturbations:
+        recs = evaluate_success(models, tasks, episodes, seed0, x, severity, desc=f"perturb {x}", **rollout)
+        records += recs
+        for mode, per in aggregate(recs).items():
+            summary.setdefault(mode, {})[x] = per["average"]["pc_success"]
+    for mode in summary:
+        summary[mode]["total"] = 100 * float(np.mean([r["success"] for r in records if r["mode"] == mode]))
+    return records, summary
+
+
 def table3(a, out):
     """Table 3: LAWA unperturbed, with its model-visible latent state perturbed (Gaussian,
     shuffle), and given the expert's true future latents instead (oracle), on the same seeds."""
@@ -693,19 +731,8 @@ def table3(a, out):
     if "lawa" not in models:
         raise FileNotFoundError(f"--latent-intervention needs a lawa policy at {a.runs}/lawa/ckpt.pt")
     lawa = {"lawa": models["lawa"]}
-    hooks = latent_hooks(lawa["lawa"].cfg, a.sigma)
-    records, summary, oracle = [], {}, None
-    if "oracle" in a.latent_intervention:
-        path = lawa["lawa"].source["path"]
-        tokenizer = train.load_tokenizer(train.policy_tokenizer(path, files.load_checkpoint(path)))
-        oracle = oracle_latents(tokenizer)
-    for name in ["unperturbed"] + a.latent_intervention:
-        recs = evaluate_success(lawa, a.tasks, a.episodes, a.seed, latent_hook=hooks.get(name), desc=f"lawa {name}",
-                                oracle=oracle if name == "oracle" else None, **rollout_args(a))
-        for r in recs:
-            r["intervention"] = name
-        records += recs
-        summary[name] = aggregate(recs)["lawa"]["average"]["pc_success"]
+    records, summary = intervention_rows(lawa["lawa"], a.tasks, a.episodes, a.seed,
+                                         ["unperturbed"] + a.latent_intervention, a.sigma, **rollout_args(a))
     md = ("### Latent-action interventions (Table 3)\n\n| input | SR (%) |\n|---|---|\n"
           + "".join(f"| {k} | {v:.1f} |\n" for k, v in summary.items()))
     return write_rollouts(a, out, "intervention_" + "_".join(a.latent_intervention), records, summary, md, lawa)
@@ -714,15 +741,9 @@ def table3(a, out):
 def table2(a, out):
     """Table 2: zero-shot robustness to the perturbations."""
     models = find_policies(a.runs, a.modes)
-    records, summary = [], {}
-    for x in a.perturb:
-        recs = evaluate_success(models, a.tasks, a.episodes, a.seed, x, a.severity, desc=f"perturb {x}",
-                                videos_dir=os.path.join(out, "videos"), videos_per=min(a.videos, 1), **rollout_args(a))
-        records += recs
-        for mode, per in aggregate(recs).items():
-            summary.setdefault(mode, {})[x] = per["average"]["pc_success"]
-    for mode in summary:
-        summary[mode]["total"] = 100 * float(np.mean([r["success"] for r in records if r["mode"] == mode]))
+    records, summary = perturbation_rows(models, a.tasks, a.episodes, a.seed, a.perturb, a.severity,
+                                         videos_dir=os.path.join(out, "videos"), videos_per=min(a.videos, 1),
+                                         **rollout_args(a))
     cols = a.perturb + ["total"]
     md = ("### Zero-shot robustness (Table 2)\n\n| mode | " + " | ".join(cols) + " |\n|---|" + "---|" * len(cols)
           + "\n" + "".join(f"| {m} | " + " | ".join(f"{v[c]:.1f}" for c in cols) + " |\n" for m, v in summary.items())

@@ -321,6 +321,8 @@ def _collect_task(job):
             s = int(ep["seed"]) + 1
         else:
             while True:
+                if s >= xarm_env.EVAL_SEED_OFFSET:  # demos never come from a held-out layout
+                    raise ValueError(f"{task}: demo seeds reached the validation range ({xarm_env.EVAL_SEED_OFFSET})")
                 ok, _, fr = run_expert(env, s, noise=noise, record=True, fumble=fumble)
                 s += 1
                 if ok:
@@ -347,6 +349,8 @@ def collect_demos(out_dir="data/robot", episodes_per_task=200, tasks=xarm_env.TA
     from tqdm import tqdm
     if episodes_per_task < 1:
         raise ValueError(f"demos per task (--episodes-per-task) must be >= 1, got {episodes_per_task}")
+    if not 0 <= seed < xarm_env.EVAL_SEED_OFFSET:
+        raise ValueError(f"demo seeds start below the validation range [0, {xarm_env.EVAL_SEED_OFFSET}), got {seed}")
     os.makedirs(out_dir, exist_ok=True)
     meta_path = os.path.join(out_dir, "info.json")
     jobs = [(t, i * episodes_per_task, episodes_per_task, seed, noise, fumble, image_size, out_dir)

@@ -38,12 +38,12 @@ class TokenizerConfig:
     code_dim: int = 32              # d_q: codebook entry width
     codebook_size: int = 64         # K: codebook entries (the paper gives none; at a 20% robot share 8 codes
                                     # kept 0.32 of the robot's motion in the action probe, 64 kept 0.46, and
-                                    # only with 64 did corrupting LAWA's latents cost it success, Table 5)
+                                    # only with 64 did corrupting LAWA's latents cost it success, Table 3)
     clip_frames: int = 5            # H+1 frames per clip (H transitions)
     robot_stride: int = 2           # frame stride of robot clips (10 Hz -> 5 Hz transitions)
     encoder: str = "vit"            # vit (trained with the tokenizer) | dinov2 (frozen, local torch.hub)
     dinov2_dir: str = ""            # local torch.hub directory holding DINOv2 (with --encoder dinov2)
-    aux: str = "mask"               # auxiliary head: mask | flow | none (Table 7)
+    aux: str = "mask"               # auxiliary head: mask | flow | none (Table 6)
     perceptual: str = "ssim"        # perceptual term: ssim (no weights needed) | lpips (needs `lpips`)
     lambda_perc: float = 0.5        # Eq. (2) weight of L_perc
     lambda_mse: float = 10.0        # weight of an added squared error (under L1 alone "no change" wins)

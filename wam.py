@@ -441,7 +441,7 @@ class WorldActionModel(nn.Module):
         """Encode o_t once: the obs tokens' per-layer K/V, reused at every denoising step."""
         obs, ctx = self.observation_tokens(images, words, state)
         _, _, kv, _ = self.run([("obs", obs)], ctx, {})
-        return {"kv": kv, "n_obs": obs.shape[1], "ctx": ctx, "obs": obs}
+        return {"kv": kv, "n_obs": obs.shape[1], "ctx": ctx, "inputs": (images, words, state)}
 
     @torch.no_grad()
     def sample(self, images, words, state, use_cache=True, latent_hook=None, generator=None,
@@ -499,9 +499,9 @@ class WorldActionModel(nn.Module):
         taus = dict(tau) if isinstance(tau, dict) else {b: tau for b in y}
         if use_cache:
             out, conds, _, w = self.run(segments, cache["ctx"], taus, cache=cache, need_weights=need_weights)
-        else:  # the obs tokens recomputed with the rest: what the cache must equal
-            out, conds, _, w = self.run([("obs", cache["obs"])] + segments, cache["ctx"], taus,
-                                        need_weights=need_weights)
+        else:  # o_t re-encoded from the images and run with the rest: what the cache must equal
+            obs, ctx = self.observation_tokens(*cache["inputs"])
+            out, conds, _, w = self.run([("obs", obs)] + segments, ctx, taus, need_weights=need_weights)
         return {b: self.branch_output(b, out[b], conds[b]) for b in y}, w
 
     def preprocess(self, obs, instruction):

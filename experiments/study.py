@@ -1,5 +1,5 @@
 """The study: every comparison of the paper at CPU scale, trained and evaluated by one
-resumable command (Experiments: Tables 1, 2, 3, 5, 6, 7 and Figure 6).
+resumable command (Experiments: Tables 1-6 and Figure 5; Table 7 and Figure 4 are evaluate.py commands).
 
   python experiments/study.py                 # about 3 hours on 2 cores: results/study.md, .json, .png
   python experiments/study.py --budget tiny   # the whole pipeline in a minute (the tests use it)
@@ -40,12 +40,12 @@ STUDY_BUDGETS = {
                  policy_steps=0, episodes=1, heading_episodes=1, perturb_episodes=1, latency_chunks=3),
 }
 FEW_SHOT = 0.1
-# The paper's numbers (RoboCasa, Tables 3, 6, 7 and Figure 6), printed beside ours.
+# The paper's numbers (RoboCasa, Tables 1, 4 and 6), printed beside ours.
 PAPER = {"table1": {("fast", FEW_SHOT): 56.0, ("fast", 1.0): 76.3, ("joint", FEW_SHOT): 64.1,
                     ("joint", 1.0): 78.8, ("lawa", FEW_SHOT): 65.6, ("lawa", 1.0): 80.8},
-         "table3_noego": {("fast", FEW_SHOT): 54.5, ("fast", 1.0): 74.6, ("joint", FEW_SHOT): 63.1,
+         "table4_noego": {("fast", FEW_SHOT): 54.5, ("fast", 1.0): 74.6, ("joint", FEW_SHOT): 63.1,
                           ("joint", 1.0): 78.3, ("lawa", FEW_SHOT): 59.7, ("lawa", 1.0): 76.3},
-         "table7": {"none": (54.5, 74.6), "+LA": (59.7, 76.3), "+LA+EP": (64.8, 79.3),
+         "table6": {"none": (54.5, 74.6), "+LA": (59.7, 76.3), "+LA+EP": (64.8, 79.3),
                     "+LA+EP+Flow": (63.5, 78.6), "+LA+EP+Mask": (65.6, 80.8)},
          "latency_ms": {"fast": 196.5, "joint": 593.1, "lawa": 338.5}}
 
@@ -66,11 +66,11 @@ def study_plan(seeds):
     settings = (FEW_SHOT, 1.0)
     tables = {
         "table1": {(m, f): [cell(m, s, f) for s in seeds] for f in settings for m in wam.MODES},
-        "table3": {(m, f, ego): cell(m, fraction=f, no_ego=not ego) for f in settings for m in wam.MODES
+        "table4": {(m, f, ego): cell(m, fraction=f, no_ego=not ego) for f in settings for m in wam.MODES
                    for ego in (False, True)},
-        "figure6": {(m, e): cell(m, ego_fraction=e) for m in ("fast", "lawa") for e in (0.1, 0.5, 1.0)},
-        # Table 7's auxiliary losses shape the latent, as in the paper (aux_grad = 1).
-        "table7": {(row, f): cell(m, fraction=f, **kw) for f in settings for row, m, kw in (
+        "figure5": {(m, e): cell(m, ego_fraction=e) for m in ("fast", "lawa") for e in (0.1, 0.5, 1.0)},
+        # Table 6's auxiliary losses shape the latent, as in the paper (aux_grad = 1).
+        "table6": {(row, f): cell(m, fraction=f, **kw) for f in settings for row, m, kw in (
             ("none", "fast", dict(no_ego=True)), ("+LA", "lawa", dict(no_ego=True, aux="none")),
             ("+LA+EP", "lawa", dict(aux="none")), ("+LA+EP+Flow", "lawa", dict(aux="flow", aux_grad=1.0)),
             ("+LA+EP+Mask", "lawa", dict(aux="mask", aux_grad=1.0)))},
@@ -199,28 +199,23 @@ def _study_extra(out, name, fn):
 
 
 def _study_intervention(names, kind, b, out):
-    """Table 5 on the full-data LAWA seeds. The unperturbed success is the cell's own
+    """Table 3 on the full-data LAWA seeds. The unperturbed success is the cell's own
     (the same policy, seeds and policy noise), so only the intervention is rolled out."""
     res = {"unperturbed": [], kind: []}
     for name in names:
         cell = files.read_json(os.path.join(out, "cells", name + ".json"))
         res["unperturbed"].append(cell["success"]["average"]["pc_success"])
         model, _ = train.load_policy(os.path.join(out, "runs", name, "ckpt.pt"))
-        recs = evaluate.evaluate_success({"lawa": model}, b["tasks"], b["episodes"], xarm_env.EVAL_SEED_OFFSET,
-                                latent_hook=evaluate.latent_hooks(model.cfg)[kind], desc=f"{name} {kind}")
-        res[kind].append(100 * float(np.mean([r["success"] for r in recs])))
+        _, summary = evaluate.intervention_rows(model, b["tasks"], b["episodes"], xarm_env.EVAL_SEED_OFFSET, [kind])
+        res[kind].append(summary[kind])
     return res
 
 
 def _study_perturb(full, b, runs):
     models = {m: train.load_policy(os.path.join(runs, name, "ckpt.pt"))[0] for m, name in full.items()}
-    res = {}
-    for x in xarm_env.PERTURBATIONS:
-        recs = evaluate.evaluate_success(models, b["tasks"], b["perturb_episodes"], xarm_env.EVAL_SEED_OFFSET, x,
-                                desc=f"perturb {x}")
-        for m, per in evaluate.aggregate(recs).items():
-            res.setdefault(m, {})[x] = per["average"]["pc_success"]
-    return res
+    _, summary = evaluate.perturbation_rows(models, b["tasks"], b["perturb_episodes"], xarm_env.EVAL_SEED_OFFSET,
+                                            xarm_env.PERTURBATIONS)
+    return {m: {x: v for x, v in per.items() if x != "total"} for m, per in summary.items()}
 
 
 def _mean_std(values):
@@ -283,36 +278,36 @@ def study_results(out, cells, tables, b):
         md.append("| blind | | " + " | ".join("" for _ in tasks) + " | "
                   + " | ".join(f"{blind[t]:.2f}" for t in tasks) + " |")
     md.append("")
-    md.append("## Table 3: egocentric pre-training (paper in brackets)\n\n"
+    md.append("## Table 4: egocentric pre-training (paper in brackets)\n\n"
               "| mode | few-shot w/o ego | w/ ego | full w/o ego | w/ ego |\n|---|---|---|---|---|")
     for m in wam.MODES:
-        paper = lambda f, e: PAPER["table1" if e else "table3_noego"][(m, f)]
-        md.append(f"| {m} | " + " | ".join(f"{fmt(get(tables['table3'][(m, f, e)]))} ({paper(f, e)})"
+        paper = lambda f, e: PAPER["table1" if e else "table4_noego"][(m, f)]
+        md.append(f"| {m} | " + " | ".join(f"{fmt(get(tables['table4'][(m, f, e)]))} ({paper(f, e)})"
                                          for f in (FEW_SHOT, 1.0) for e in (False, True)) + " |")
     md.append(f"\nHeld-out heading, mean over tasks{blind_note}:\n\n| mode | few-shot w/o ego | w/ ego | full w/o ego | w/ ego |"
               "\n|---|---|---|---|---|")
     for m in wam.MODES:
-        md.append(f"| {m} | " + " | ".join(hfmt(hmean(tables['table3'][(m, f, e)]))
+        md.append(f"| {m} | " + " | ".join(hfmt(hmean(tables['table4'][(m, f, e)]))
                                          for f in (FEW_SHOT, 1.0) for e in (False, True)) + " |")
     md.append("\nseed 0.\n")
-    md.append("## Figure 6: fraction of egocentric video (full data)\n\n| mode | 10% | 50% | 100% | "
+    md.append("## Figure 5: fraction of egocentric video (full data)\n\n| mode | 10% | 50% | 100% | "
               "heading 10% | 50% | 100% |\n|---|---|---|---|---|---|---|")
     for m in ("fast", "lawa"):
-        md.append(f"| {m} | " + " | ".join(fmt(get(tables['figure6'][(m, e)])) for e in (0.1, 0.5, 1.0)) + " | "
-                  + " | ".join(hfmt(hmean(tables['figure6'][(m, e)])) for e in (0.1, 0.5, 1.0)) + " |")
+        md.append(f"| {m} | " + " | ".join(fmt(get(tables['figure5'][(m, e)])) for e in (0.1, 0.5, 1.0)) + " | "
+                  + " | ".join(hfmt(hmean(tables['figure5'][(m, e)])) for e in (0.1, 0.5, 1.0)) + " |")
     md.append(f"\nseed 0; heading: held-out, mean over tasks{blind_note}; paper: lawa 77.2 -> 80.8 (full), fast +1.0.\n")
-    md.append("## Table 7: components\n\n| LA | EP | AL | few-shot | paper | full | paper | heading few-shot | full |\n"
+    md.append("## Table 6: components\n\n| LA | EP | AL | few-shot | paper | full | paper | heading few-shot | full |\n"
               "|---|---|---|---|---|---|---|---|---|")
     for row, marks in (("none", ("", "", "")), ("+LA", ("x", "", "")), ("+LA+EP", ("x", "x", "")),
                        ("+LA+EP+Flow", ("x", "x", "Flow")), ("+LA+EP+Mask", ("x", "x", "Mask"))):
-        p = PAPER["table7"][row]
-        md.append("| " + " | ".join(marks) + f" | {fmt(get(tables['table7'][(row, FEW_SHOT)]))} | {p[0]} | "
-                  f"{fmt(get(tables['table7'][(row, 1.0)]))} | {p[1]} | "
-                  f"{hfmt(hmean(tables['table7'][(row, FEW_SHOT)]))} | {hfmt(hmean(tables['table7'][(row, 1.0)]))} |")
+        p = PAPER["table6"][row]
+        md.append("| " + " | ".join(marks) + f" | {fmt(get(tables['table6'][(row, FEW_SHOT)]))} | {p[0]} | "
+                  f"{fmt(get(tables['table6'][(row, 1.0)]))} | {p[1]} | "
+                  f"{hfmt(hmean(tables['table6'][(row, FEW_SHOT)]))} | {hfmt(hmean(tables['table6'][(row, 1.0)]))} |")
     md.append(f"\nseed 0; heading: held-out, mean over tasks{blind_note}.\n")
     if extra["latency"]:
         lat = extra["latency"]
-        md.append("## Table 6: latency per action chunk (this CPU, batch 1)\n\n| mode | ms | GFLOP | paper (A800, ms) |"
+        md.append("## Table 5: latency per action chunk (this CPU, batch 1)\n\n| mode | ms | GFLOP | paper (A800, ms) |"
                   "\n|---|---|---|---|")
         for m in wam.MODES:
             md.append(f"| {m} | {lat[m + '_ms']:.1f} | {lat[m + '_gflop']:.3f} | {PAPER['latency_ms'][m]} |")
@@ -321,7 +316,7 @@ def study_results(out, cells, tables, b):
     for kind in ("gaussian", "shuffle"):
         r = extra[f"intervention_{kind}"]
         if r:
-            md.append(f"## Table 5: latent intervention, {kind}\n\n| input | SR (%) |\n|---|---|\n"
+            md.append(f"## Table 3: latent intervention, {kind}\n\n| input | SR (%) |\n|---|---|\n"
                       f"| unperturbed | {fmt(_mean_std(r['unperturbed']))} |\n| {kind} | {fmt(_mean_std(r[kind]))} |\n")
     if extra["perturb"]:
         px = list(xarm_env.PERTURBATIONS)
@@ -340,12 +335,12 @@ def study_results(out, cells, tables, b):
     files.write_json(os.path.join(out, "study.json"), {
         "budget": b, "success": sr, "table1": {f"{m}@{f:g}": v for (m, f), v in t1.items()},
         "table1_per_task": t1_tasks, "heading": heading, "heading_blind": blind, **extra})
-    _study_plots(out, t1, extra["latency"], {k: get(v) for k, v in tables["figure6"].items()})
+    _study_plots(out, t1, extra["latency"], {k: get(v) for k, v in tables["figure5"].items()})
     print(text)
     return sr
 
 
-def _study_plots(out, t1, lat, fig6):
+def _study_plots(out, t1, lat, fig5):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -357,13 +352,13 @@ def _study_plots(out, t1, lat, fig6):
                              marker="o", capsize=3, label=m)
     axes[0].set(xlabel="demos used (%)", ylabel="success (%)", title="Table 1", xscale="log")
     for m in ("fast", "lawa"):
-        pts = [(e, v) for (mm, e), v in fig6.items() if mm == m and v is not None]
+        pts = [(e, v) for (mm, e), v in fig5.items() if mm == m and v is not None]
         if pts:
             axes[1].plot([100 * e for e, _ in pts], [v for _, v in pts], marker="o", label=m)
-    axes[1].set(xlabel="egocentric video used (%)", ylabel="success (%)", title="Figure 6")
+    axes[1].set(xlabel="egocentric video used (%)", ylabel="success (%)", title="Figure 5")
     if lat:
         axes[2].bar(wam.MODES, [lat[m + "_ms"] for m in wam.MODES], color=["C0", "C1", "C2"])
-        axes[2].set(ylabel="ms per chunk", title="Table 6 (this CPU)")
+        axes[2].set(ylabel="ms per chunk", title="Table 5 (this CPU)")
     for ax in axes[:2]:
         ax.legend(), ax.grid(alpha=0.3)
     files.save_figure(fig, os.path.join(out, "study.png"))

@@ -19,6 +19,18 @@ def run_script(*args, timeout=300, check=True):
     return p
 
 
+@pytest.fixture(autouse=True)
+def close_envs(monkeypatch):
+    """Every env a test makes through make_env is closed when the test ends: a renderer's
+    EGL context left to the garbage collector can break another test's live env."""
+    import xarm_env
+    made, make = [], xarm_env.make_env
+    monkeypatch.setattr(xarm_env, "make_env", lambda *a, **k: made.append(make(*a, **k)) or made[-1])
+    yield
+    for env in made:
+        env.close()  # idempotent: a test may have closed it already
+
+
 @pytest.fixture(scope="session")
 def tiny_data(tmp_path_factory):
     import egocentric

@@ -186,6 +186,43 @@ def test_each_perturbation_changes_what_it_names_and_nothing_else(name):
     assert clean.target_color == pert.target_color
 
 
+@pytest.mark.parametrize("name", xarm_env.PERTURBATIONS)
+def test_perturbations_grow_with_severity_and_are_undone_at_the_next_reset(name):
+    """What a perturbation names moves less at severity 0.5 than at 1 (and does move);
+    the same env reset unperturbed afterwards is bit-equal to a clean one."""
+    clean = xarm_env.make_env("pick_place")
+    oc, _ = clean.reset(seed=5)
+    objects = lambda env: np.concatenate([env.body_pose(f"block_{c}")[0] for c in xarm_env.COLORS])
+    scene = lambda env: np.concatenate([np.ravel(getattr(env.model, k)) for k in env.scene_defaults])
+
+    def change(env, obs):
+        if name == "robot":
+            return np.abs(obs["state"] - oc["state"]).max()
+        if name == "layout":
+            return np.abs(objects(env) - objects(clean)).max()
+        if name == "noise":
+            return np.abs(obs["base"].astype(float) - oc["base"]).mean()
+        return np.abs(scene(env) - scene(clean)).max()  # camera, light, background: the model's arrays
+
+    sizes = {}
+    for sev in (0.5, 1.0):
+        env = xarm_env.make_env("pick_place", perturbation=name, severity=sev)
+        obs, _ = env.reset(seed=5)
+        if name == "language":
+            assert obs["instruction"] not in {t.format(color=clean.target_color)
+                                              for t in xarm_env.TEMPLATES["pick_place"]}
+        else:
+            sizes[sev] = change(env, obs)
+    if name != "language":
+        assert 0 < sizes[0.5] < sizes[1.0], sizes
+    env.perturbation = xarm_env.Perturbation()  # the same env, unperturbed from its next reset
+    obs, _ = env.reset(seed=5)
+    for k in ("state", "base", "wrist"):
+        assert np.array_equal(obs[k], oc[k]), k
+    assert obs["instruction"] == oc["instruction"] and np.array_equal(scene(env), scene(clean))
+    env.close(), clean.close()
+
+
 def test_bad_actions_and_options():
     env = xarm_env.make_env("pick_place")
     env.reset(seed=0)
@@ -218,6 +255,15 @@ def test_demo_files_and_corruption(tiny_data, tmp_path):
     bad.write_bytes(open(tiny_data / "robot" / "episode_000000.npz", "rb").read()[:500])
     with pytest.raises(ValueError, match="episode_000000.npz"):
         files.load_dataset(str(tmp_path))
+
+
+def test_demo_seeds_stay_below_the_validation_range(tiny_data, tmp_path):
+    seeds = files.read_json(str(tiny_data / "robot" / "info.json"))["seeds"]
+    assert all(0 <= s < xarm_env.EVAL_SEED_OFFSET for task in seeds.values() for s in task) and len(seeds) == 4
+    for bad in (xarm_env.EVAL_SEED_OFFSET, xarm_env.TEST_SEED_OFFSET, -1):
+        with pytest.raises(ValueError, match="below the validation range"):
+            experts.collect_demos(str(tmp_path / "d"), 1, tasks=("drawer",), seed=bad, progress=False)
+    assert not (tmp_path / "d").exists()  # refused before anything was written
 
 
 def test_parallel_collection_equals_sequential_and_resumes(tiny_data, tmp_path):

@@ -3,6 +3,7 @@ arithmetic; the latency harness."""
 import json
 import time
 
+import cv2
 import numpy as np
 import pytest
 import torch
@@ -109,13 +110,25 @@ def test_perturb_and_interventions(tiny_runs, tmp_path):
                    "fast,lawa", "--perturb", "camera,language", "--json", "--out", str(tmp_path))
     res = _last_json(p)
     assert set(res["lawa"]) == {"camera", "language", "total"}
+    # The perturbation reached the env: the same seed's first frame moves with the camera
+    # and not with the instruction.
+    cap = {x: cv2.VideoCapture(str(tmp_path / "videos" / f"lawa_drawer_{x}_seed{xarm_env.EVAL_SEED_OFFSET}.mp4"))
+           for x in ("camera", "language")}
+    first = {x: c.read()[1] for x, c in cap.items()}
+    base = slice(0, first["camera"].shape[1] // 2)  # the base camera's half of the frame
+    assert np.abs(first["camera"][:, base].astype(int) - first["language"][:, base]).mean() > 5
     p = run_script("evaluate.py", "--runs", str(tiny_runs), "--episodes", "2", "--tasks", "drawer",
                    "--latent-intervention", "all", "--json", "--out", str(tmp_path))
     assert set(_last_json(p)) == {"unperturbed", "gaussian", "shuffle", "oracle"}
     info = json.load(open(tmp_path / "intervention_gaussian_shuffle_oracle_info.json"))
-    rows = {(r["intervention"], r["seed"]) for r in info["per_episode"]}
-    assert rows == {(k, xarm_env.EVAL_SEED_OFFSET + i) for k in ("unperturbed", "gaussian", "shuffle", "oracle")
-                    for i in range(2)}
+    rows = {(r["intervention"], r["seed"]): r for r in info["per_episode"]}
+    seeds = [xarm_env.EVAL_SEED_OFFSET + i for i in range(2)]
+    assert set(rows) == {(k, s) for k in ("unperturbed", "gaussian", "shuffle", "oracle") for s in seeds}
+    # The hooks changed what the policy did (dropped, the unperturbed episodes would repeat);
+    # the tiny policy's actions hardly read a latent, so the oracle shows itself by its look-ahead.
+    for k in ("gaussian", "shuffle"):
+        assert any(rows[k, s]["end_mm"] != rows["unperturbed", s]["end_mm"] for s in seeds), k
+    assert info["timing"]["oracle_s"] > 0
     p = run_script("evaluate.py", "--runs", str(tiny_runs), "--latent-intervention", "gaussian,sideways", check=False)
     assert p.returncode == 2 and "unknown latent intervention 'sideways'" in p.stderr
 
@@ -257,7 +270,7 @@ def test_heading_agreement_measures_what_it_says(tiny_runs, tmp_path):
             for _ in range(self.cfg.horizon):
                 acts.append(expert.act())
                 env.step(acts[-1])
-            env.close()  # an EGL context left to the garbage collector breaks the caller's env
+            env.close()
             return self.sign * np.stack(acts)[None]
 
     for sign in (1, -1):
@@ -295,12 +308,12 @@ def test_study_plan_covers_the_papers_comparisons():
     cells, tables = study.study_plan((0, 1, 2))
     assert all(len(v) == 3 for v in tables["table1"].values()) and len(tables["table1"]) == 6
     # Variants at their defaults are the Table 1 cells, trained once.
-    assert tables["table3"][("lawa", 1.0, True)] == tables["table1"][("lawa", 1.0)][0]
-    assert tables["figure6"][("fast", 1.0)] == tables["table1"][("fast", 1.0)][0]
-    assert tables["table7"][("none", 1.0)] == tables["table3"][("fast", 1.0, False)]
-    assert cells[tables["table7"][("+LA+EP+Flow", 0.1)]] == dict(mode="lawa", seed=0, data_fraction=0.1, no_ego=False,
+    assert tables["table4"][("lawa", 1.0, True)] == tables["table1"][("lawa", 1.0)][0]
+    assert tables["figure5"][("fast", 1.0)] == tables["table1"][("fast", 1.0)][0]
+    assert tables["table6"][("none", 1.0)] == tables["table4"][("fast", 1.0, False)]
+    assert cells[tables["table6"][("+LA+EP+Flow", 0.1)]] == dict(mode="lawa", seed=0, data_fraction=0.1, no_ego=False,
                                                                   ego_fraction=1.0, aux="flow", aux_grad=1.0)
-    assert cells[tables["table7"][("+LA+EP", 1.0)]]["aux"] == "none"
+    assert cells[tables["table6"][("+LA+EP", 1.0)]]["aux"] == "none"
     pre = study._pretraining_jobs(cells)
     assert {"tokenizer", "tokenizer_noego_none", "tokenizer_flow_grad1", "tokenizer_grad1", "tokenizer_ego0.1",
             "video_ego0.5"} <= set(pre)
@@ -318,7 +331,7 @@ def test_study_runs_and_resumes(tiny_data, tmp_path):
     assert set(res["success"]) == set(cells) and all(v in (0, 100) for v in res["success"].values())
     assert res["latency"]["lawa_gflop"] < res["latency"]["joint_gflop"] and res["perturb"]
     md = (out / "study.md").read_text()
-    assert "Table 7" in md and "Table 1 per task" in md and "Total time of the study's jobs" in md
+    assert "Table 6: components" in md and "Table 1 per task" in md and "Total time of the study's jobs" in md
     # Every cell also measures its held-out heading, a cosine.
     # One heading seed: the blind heading is the expert's own, 1.
     assert set(res["heading"]) == set(cells) and all(v == pytest.approx(1) for v in res["heading_blind"].values())

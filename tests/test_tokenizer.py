@@ -36,6 +36,20 @@ def test_nsvq_gradients_and_hard_codes(l2):
         assert torch.equal(q(h * 0.01)[1], idx2) and torch.allclose(hard.norm(dim=-1), torch.ones(16))
 
 
+@pytest.mark.parametrize("l2", [True, False])
+def test_nsvq_noise_has_the_quantisation_errors_magnitude(l2):
+    """NSVQ's substitute l = h' + ||h' - e*|| n / ||n||: l sits exactly as far from the
+    (projected) input h' as its nearest code does, in a random direction."""
+    torch.manual_seed(0)
+    q = tok.NSVQ(8, 4, l2=l2).train()
+    h = torch.randn(256, 4)
+    out, idx = q(h)
+    hp = q.project(h)
+    assert torch.allclose((out - hp).norm(dim=-1), (hp - q.lookup(idx)).norm(dim=-1), atol=1e-5)
+    direction = torch.nn.functional.normalize(out - hp, dim=-1)
+    assert direction.mean(0).norm() < 0.25  # not the code's direction: unbiased noise
+
+
 def test_refresh_replaces_dead_codes():
     torch.manual_seed(0)
     q = tok.NSVQ(8, 4, threshold=0.015, l2=False)

@@ -48,11 +48,9 @@ def test_attention_mask_rules_in_every_mode():
 
 
 def _velocities(m, y, images, words, state, tau=0.6):
-    obs, ctx = m.observation_tokens(images, words, state)
-    segs = [("obs", obs)] + [(b, m.branch_tokens(b, y[b])) for b in wam.GROUPS[1:] if b in y]
-    taus = {b: torch.full((obs.shape[0],), tau) for b in y}
-    out, conds, _, _ = m.run(segs, ctx, taus)
-    return {b: m.branch_output(b, out[b], conds[b]) for b in y}
+    """Inference's velocities (denoise_step on encode_observation's cache) for the branches y."""
+    cache = m.encode_observation(images, words, state)
+    return m.denoise_step(y, cache, torch.full((images["base"].shape[0],), tau))[0]
 
 
 def _branches(m, B=2, seed=0):
@@ -66,7 +64,7 @@ def _branches(m, B=2, seed=0):
 
 
 @torch.no_grad()
-def test_no_future_video_leakage_and_latents_are_used():
+def test_denoising_reads_no_future_video_and_lawa_reads_its_latents():
     images, words, state = inputs()
     for mode in ("lawa", "fast"):
         m = model(mode)
@@ -86,6 +84,55 @@ def test_no_future_video_leakage_and_latents_are_used():
     y = _branches(m)
     assert not torch.allclose(_velocities(m, y, images, words, state)["action"],
                               _velocities(m, dict(y, video=torch.randn_like(y["video"])), images, words, state)["action"])
+
+
+def _batch(m, B=2, seed=0):
+    """A training batch for m's mode, every target valid."""
+    g, c = torch.Generator().manual_seed(seed), m.cfg
+    images, words, state = inputs(B, seed)
+    batch = {**images, "words": words, "state": state,
+             "future": torch.rand(B, c.video_frames, 3, c.image_size, c.image_size, generator=g),
+             "future_valid": torch.ones(B, c.video_frames, dtype=torch.bool),
+             "action": torch.rand(B, c.horizon, c.action_dim, generator=g) * 2 - 1,
+             "action_valid": torch.ones(B, c.horizon, dtype=torch.bool)}
+    if c.mode == "lawa":
+        batch["latent"] = torch.randn(B, c.video_frames, c.latent_tokens, c.code_dim, generator=g)
+        batch["latent_valid"] = torch.ones(B, c.video_frames, dtype=torch.bool)
+    return batch
+
+
+def _losses(m, batch, seed=3):
+    torch.manual_seed(seed)  # the same noise and flow times for every call
+    with torch.no_grad():
+        return m(batch)[1]
+
+
+def test_training_loss_reads_the_future_video_only_where_the_mask_allows():
+    """forward() itself, twice under one seed with another future: the action loss is
+    bit-equal for Fast-WAM and LAWA (the mask hides the future from the actions), and
+    moves for Joint-WAM; LAWA's action loss moves with the latent targets."""
+    for mode in wam.MODES:
+        m = model(mode)
+        batch = _batch(m)
+        a = _losses(m, batch)
+        b = _losses(m, dict(batch, future=torch.rand_like(batch["future"])))
+        assert a["loss_video"] != b["loss_video"], mode  # the future did change the batch
+        if mode == "joint":
+            assert a["loss_action"] != b["loss_action"]
+        else:
+            assert a["loss_action"] == b["loss_action"], f"{mode}: the action loss reads the future video"
+    m = model("lawa")
+    batch = _batch(m)
+    a, c = _losses(m, batch), _losses(m, dict(batch, latent=torch.randn_like(batch["latent"])))
+    assert a["loss_action"] != c["loss_action"] and a["loss_video"] == c["loss_video"]
+
+
+def test_shifted_tau_known_values():
+    u = torch.tensor([0.0, 1 / 11, 0.25, 0.5, 1.0])
+    assert torch.equal(wam.shifted_tau(u, 1.0), u)  # s = 1: uniform flow time
+    expected = torch.tensor([0.0, 0.5, 2.5 / 3.25, 5 / 5.5, 1.0])  # 10u / (1 + 9u)
+    assert torch.allclose(wam.shifted_tau(u, 10.0), expected, atol=1e-7)
+    assert torch.allclose(wam.shifted_tau(torch.tensor([0.5]), 3.0), torch.tensor([0.75]))
 
 
 @torch.no_grad()
@@ -215,6 +262,28 @@ def test_padded_targets_are_masked():
     batch["action_valid"][:, :3] = True
     loss, _ = m(batch)
     assert loss.item() > 0
+
+
+@torch.no_grad()
+def test_padded_targets_change_nothing_and_the_loss_is_a_mean_over_valid_entries():
+    """With the regression yardstick the input is blank, so v_hat does not depend on the
+    targets and the loss is a plain weighted mean: padded targets leave it bit-equal, and
+    valid steps {0, 1, 2} give the mean of the three one-step losses (a normaliser over
+    all entries would give their sum)."""
+    m = model("fast", action_regression=True)
+    batch = _batch(m)
+    valid = torch.zeros(2, 8, dtype=torch.bool)
+    valid[:, :3] = True
+    loss = _losses(m, dict(batch, action_valid=valid))["loss_action"]
+    moved = batch["action"].clone()
+    moved[:, 3:] = 5.0
+    assert _losses(m, dict(batch, action=moved, action_valid=valid))["loss_action"] == loss
+    singles = []
+    for j in range(3):
+        one = torch.zeros_like(valid)
+        one[:, j] = True
+        singles.append(_losses(m, dict(batch, action_valid=one))["loss_action"])
+    assert abs(loss - np.mean(singles)) < 1e-6
 
 
 def test_frozen_encoder_roundtrip():

@@ -19,7 +19,7 @@ import os
 import signal
 import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 import torch
@@ -52,30 +52,35 @@ class TrainConfig:
     video_dirs: str = ""            # extra real-video folders (comma-separated) for the tokenizer
     episodes_per_task: int = 200    # demos collected per task when data/robot is missing
     ego_episodes: int = 80          # egocentric clips generated when data/ego is missing
-    no_ego: bool = False            # robot video only (egocentric-pre-training ablation, Table 3)
-    ego_fraction: float = 1.0       # fraction of the ego clips used (Figure 6)
+    no_ego: bool = False            # robot video only (egocentric-pre-training ablation, Table 4)
+    ego_fraction: float = 1.0       # fraction of the ego clips used (Figure 5)
     robot_share: float = 0.7        # share of robot clips among the tokenizer's samples (rebalancing; the
                                     # paper ~0.2: at 0.2 our synthetic ego clips crowd the arm's motion out of the codes)
     video_robot_share: float = 0.2  # the same among the video expert's pre-training samples
-    codebook_size: int = tok.TokenizerConfig.codebook_size  # K, the tokenizer's codebook entries
-    aux: str = "mask"               # tokenizer auxiliary head: mask | flow | none (Table 7)
-    aux_grad: float = 0.0           # share of the aux loss's gradient reaching the latent (paper: 1)
-    encoder: str = "vit"            # tokenizer patch encoder: vit | dinov2 (frozen, from --dinov2-dir)
-    dinov2_dir: str = ""            # local torch.hub directory holding DINOv2 (no download)
-    perceptual: str = "ssim"        # tokenizer perceptual loss: ssim | lpips (needs the lpips package)
     no_video_pretrain: bool = False  # start the policy's video expert from scratch
-    tau_shift: float = wam.WAMConfig.tau_shift_action  # flow-time shift of the action branch (1 = uniform tau)
-    tau_shift_latent: float = 0.0   # flow-time shift of the latent branch (lawa); 0 = --tau-shift
-    lambda_video: float = wam.WAMConfig.lambda_video  # Eq. (4) weight of the video loss (0: the plain-policy yardstick)
-    lambda_latent: float = wam.WAMConfig.lambda_latent  # Eq. (4) weight of the latent loss (lawa)
-    action_regression: bool = False  # yardstick: regress the action chunk (MSE) instead of flow matching
-    proprio: bool = False           # the policy also sees the robot state (off: images and language only)
     log_every: int = 25             # steps between metrics.jsonl rows
     ckpt_every: int = 200           # steps between checkpoints
     ema: float = 0.995              # EMA decay of the policy weights used for evaluation
     augment: int = 0                # random shift of policy images (pixels); off: the base camera is
                                     # fixed, so a shift moves where the block appears to be
     stop_after: int = 0             # stop (checkpointed, resumable) once this step is reached; 0 = never
+    tokenizer: tok.TokenizerConfig = field(default_factory=tok.TokenizerConfig)  # the tokenizer's settings
+    policy: wam.WAMConfig = field(default_factory=wam.WAMConfig)  # the policy's (mode, vocabulary and shapes set here)
+
+
+# The model settings a run may change from the command line, each a flag of its own
+# name (--aux flow, --tau-shift-latent 1); defaults and --help come from the model configs.
+TOKENIZER_FLAGS = ("codebook_size", "aux", "aux_grad", "refresh_threshold", "encoder", "dinov2_dir", "perceptual")
+POLICY_FLAGS = ("tau_shift_latent", "tau_shift_action", "lambda_video", "lambda_latent", "action_regression",
+                "use_proprio")
+
+
+def make_config(**settings):
+    """A TrainConfig from flat settings, as the command line gives them: the names in
+    TOKENIZER_FLAGS and POLICY_FLAGS set the nested model configs."""
+    t = {k: settings.pop(k) for k in TOKENIZER_FLAGS if k in settings}
+    w = {k: settings.pop(k) for k in POLICY_FLAGS if k in settings}
+    return TrainConfig(**settings, tokenizer=tok.TokenizerConfig(**t), policy=wam.WAMConfig(**w))
 
 
 # Sized for `train.py --mode lawa` within about 30 min on 2 cores; more tokenizer steps keep
@@ -111,13 +116,10 @@ def instruction_vocabulary():
 
 
 def model_configs(cfg, vocab):
-    """Tokenizer and WAM configs for the preset."""
-    t = tok.TokenizerConfig(aux=cfg.aux, aux_grad=cfg.aux_grad, encoder=cfg.encoder, dinov2_dir=cfg.dinov2_dir,
-                            perceptual=cfg.perceptual, codebook_size=cfg.codebook_size)
-    w = wam.WAMConfig(mode=cfg.mode, vocab=vocab, state_dim=xarm_env.STATE_DIM,
-                      tau_shift_latent=cfg.tau_shift_latent or cfg.tau_shift, tau_shift_action=cfg.tau_shift, lambda_video=cfg.lambda_video,
-                      lambda_latent=cfg.lambda_latent,
-                      action_regression=cfg.action_regression, use_proprio=cfg.proprio)
+    """The run's tokenizer and WAM configs: its mode and vocabulary, the preset's sizes,
+    and the policy's chunk shaped by the tokenizer's clips (one latent per transition)."""
+    t = cfg.tokenizer
+    w = dataclasses.replace(cfg.policy, mode=cfg.mode, vocab=vocab, state_dim=xarm_env.STATE_DIM)
     if cfg.preset == "tiny":
         t = dataclasses.replace(t, dim=32, heads=2, decoder_layers=1, mask_dim=32)
         w = dataclasses.replace(w, dim=32, heads=2, layers=1, denoise_steps=2)
@@ -135,10 +137,12 @@ def _share_suffix(share, default):
 
 
 def tokenizer_name(cfg):
-    K = "" if cfg.codebook_size == tok.TokenizerConfig.codebook_size else f"_k{cfg.codebook_size}"
+    t, default = cfg.tokenizer, tok.TokenizerConfig()
+    K = "" if t.codebook_size == default.codebook_size else f"_k{t.codebook_size}"
     rs = "" if cfg.no_ego else _share_suffix(cfg.robot_share, TrainConfig.robot_share)  # robot only: no share
-    return ("tokenizer" + _ego_suffix(cfg) + rs + K + ("" if cfg.aux == "mask" else f"_{cfg.aux}")
-            + (f"_grad{cfg.aux_grad:g}" if cfg.aux_grad and cfg.aux != "none" else ""))
+    rt = "" if t.refresh_threshold == default.refresh_threshold else f"_rt{t.refresh_threshold:g}"
+    return ("tokenizer" + _ego_suffix(cfg) + rs + K + rt + ("" if t.aux == "mask" else f"_{t.aux}")
+            + (f"_grad{t.aux_grad:g}" if t.aux_grad and t.aux != "none" else ""))
 
 
 def video_name(cfg):
@@ -746,10 +750,13 @@ def field_comments(cls):
 
 
 def parse_config(argv=None):
-    """Every TrainConfig field as a flag (--data-fraction 0.1 or --data-fraction=0.1)."""
+    """Every TrainConfig field, and the model settings in TOKENIZER_FLAGS and
+    POLICY_FLAGS, as a flag (--data-fraction 0.1 or --data-fraction=0.1)."""
     p = argparse.ArgumentParser(description="Train the LAWA tokenizer, video expert or policy.")
-    comments = field_comments(TrainConfig)
-    for f in dataclasses.fields(TrainConfig):
+    flags = [(f, field_comments(TrainConfig)) for f in dataclasses.fields(TrainConfig) if f.name not in ("tokenizer", "policy")]
+    for cls, names in ((tok.TokenizerConfig, TOKENIZER_FLAGS), (wam.WAMConfig, POLICY_FLAGS)):
+        flags += [(f, field_comments(cls)) for f in dataclasses.fields(cls) if f.name in names]
+    for f, comments in flags:
         flag = "--" + f.name.replace("_", "-")
         text = comments.get(f.name, "").replace("%", "%%")  # argparse formats help with %
         if f.type in (bool, "bool"):
@@ -762,24 +769,26 @@ def parse_config(argv=None):
             typ = {"int": int, "float": float, "str": str}.get(f.type, f.type) if isinstance(f.type, str) else f.type
             p.add_argument(flag, type=typ, default=f.default, help=text + f" (default: {f.default!r})")
     a = p.parse_args(argv)
-    cfg = TrainConfig(**vars(a))
+    cfg = make_config(**vars(a))
+    t, w = cfg.tokenizer, cfg.policy
     checks = [(cfg.stage in ("tokenizer", "video", "policy"), f"unknown --stage {cfg.stage!r}; choose tokenizer, video or policy"),
               (cfg.mode in wam.MODES, f"unknown --mode {cfg.mode!r}; choose from {', '.join(wam.MODES)}"),
               (0 < cfg.data_fraction <= 1, f"--data-fraction must be in (0, 1], got {cfg.data_fraction}"),
               (0 < cfg.ego_fraction <= 1, f"--ego-fraction must be in (0, 1], got {cfg.ego_fraction}"),
-              (cfg.aux in ("mask", "flow", "none"), f"unknown --aux {cfg.aux!r}; choose mask, flow or none"),
-              (0 <= cfg.aux_grad <= 1, f"--aux-grad must be in [0, 1], got {cfg.aux_grad}"),
-              (cfg.codebook_size >= 2, f"--codebook-size must be >= 2, got {cfg.codebook_size}"),
-              (cfg.encoder in ("vit", "dinov2"), f"unknown --encoder {cfg.encoder!r}; choose vit or dinov2"),
-              (cfg.perceptual in ("ssim", "lpips"), f"unknown --perceptual {cfg.perceptual!r}; choose ssim or lpips"),
+              (t.aux in ("mask", "flow", "none"), f"unknown --aux {t.aux!r}; choose mask, flow or none"),
+              (0 <= t.aux_grad <= 1, f"--aux-grad must be in [0, 1], got {t.aux_grad}"),
+              (t.codebook_size >= 2, f"--codebook-size must be >= 2, got {t.codebook_size}"),
+              (0 <= t.refresh_threshold < 1, f"--refresh-threshold must be in [0, 1), got {t.refresh_threshold}"),
+              (t.encoder in ("vit", "dinov2"), f"unknown --encoder {t.encoder!r}; choose vit or dinov2"),
+              (t.perceptual in ("ssim", "lpips"), f"unknown --perceptual {t.perceptual!r}; choose ssim or lpips"),
               (cfg.preset in DEFAULT_STEPS, f"unknown --preset {cfg.preset!r}; choose default or tiny"),
               (cfg.steps >= 0, f"--steps must be >= 0, got {cfg.steps}"),
               (cfg.lr >= 0, f"--lr must be >= 0 (0 = the stage's default), got {cfg.lr}"),
               (cfg.batch_size >= 0, f"--batch-size must be >= 0 (0 = the stage's default), got {cfg.batch_size}"),
-              (cfg.tau_shift > 0, f"--tau-shift must be > 0, got {cfg.tau_shift}"),
-              (cfg.tau_shift_latent >= 0, f"--tau-shift-latent must be >= 0 (0 = --tau-shift), got {cfg.tau_shift_latent}"),
-              (cfg.lambda_video >= 0, f"--lambda-video must be >= 0, got {cfg.lambda_video}"),
-              (cfg.lambda_latent >= 0, f"--lambda-latent must be >= 0, got {cfg.lambda_latent}"),
+              (w.tau_shift_action > 0, f"--tau-shift-action must be > 0, got {w.tau_shift_action}"),
+              (w.tau_shift_latent > 0, f"--tau-shift-latent must be > 0, got {w.tau_shift_latent}"),
+              (w.lambda_video >= 0, f"--lambda-video must be >= 0, got {w.lambda_video}"),
+              (w.lambda_latent >= 0, f"--lambda-latent must be >= 0, got {w.lambda_latent}"),
               (cfg.device == "cpu" or torch.cuda.is_available(), f"--device {cfg.device} asked for, but CUDA is not available")]
     for ok, msg in checks:
         if not ok:

@@ -78,10 +78,10 @@ class WAMConfig:
     use_proprio: bool = False       # the state enters as a token and adaLN context (the paper: "when available");
                                     # off by default: with it, policies continued the motion read from it and memorised layouts
     action_dim: int = 5             # dx, dy, dz, dyaw, gripper
-    tau_shift_video: float = 5.0    # flow-time shift s for the video branch (Fast-WAM uses 5)
-    tau_shift_latent: float = 10.0  # ... latent branch: near noise, where o_t must be read
-                                    # (at s = 1 the policies never learned to read their images)
-    tau_shift_action: float = 10.0  # ... action branch: likewise
+    tau_shift_video: float = 5.0    # flow-time shift s of the video branch in training (Fast-WAM uses 5)
+    tau_shift_latent: float = 10.0  # flow-time shift s of the latent branch (1 = uniform tau)
+    tau_shift_action: float = 10.0  # flow-time shift s of the action branch: near noise, where o_t must be
+                                    # read (at s = 1 the policies never learned to read their images)
     lambda_video: float = 1.0       # Eq. (4) weights
     lambda_latent: float = 1.0
     lambda_action: float = 1.0

@@ -87,7 +87,7 @@ def _pretraining_jobs(cells):
         jobs[train.video_name(v)] = dict(stage="video", **ego)
         if c["mode"] == "lawa":
             aux = dict(aux=c["aux"], aux_grad=c["aux_grad"])
-            jobs[train.tokenizer_name(train.TrainConfig(stage="tokenizer", **aux, **ego))] = dict(
+            jobs[train.tokenizer_name(train.make_config(stage="tokenizer", **aux, **ego))] = dict(
                 stage="tokenizer", **aux, **ego)
     return jobs
 
@@ -164,7 +164,7 @@ def _pretrain(name, fields):
 def _train(fields):
     """Run one training stage from TrainConfig fields; "interrupted" on SIGINT/SIGTERM
     (the stage has checkpointed, so rerunning the study resumes it)."""
-    cfg = train.TrainConfig(**fields)
+    cfg = train.make_config(**fields)
     try:
         train.STAGES[cfg.stage](cfg)
     except train.Interrupted as e:

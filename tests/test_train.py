@@ -13,6 +13,7 @@ import pytest
 import torch
 
 import files
+import tokenizer as tok
 import train
 import wam
 from conftest import ROOT, run_script
@@ -139,13 +140,22 @@ def test_torchrun_two_cpu_processes(tiny_data, tiny_runs, tmp_path):
     (["--data-fraction=1.5"], "--data-fraction must be in (0, 1]"),
     (["--stage", "everything"], "unknown --stage"),
     (["--lr=-1"], "--lr must be >= 0"),
-    (["--tau-shift", "0"], "--tau-shift must be > 0"),
-    (["--tau-shift-latent=-1"], "--tau-shift-latent must be >= 0"),
+    (["--tau-shift-action", "0"], "--tau-shift-action must be > 0"),
+    (["--tau-shift-latent=-1"], "--tau-shift-latent must be > 0"),
     (["--codebook-size", "1"], "--codebook-size must be >= 2"),
+    (["--refresh-threshold", "1"], "--refresh-threshold must be in [0, 1)"),
+    (["--aux", "depth"], "unknown --aux"),
+    (["--steps", "many"], "invalid int value"),
 ])
-def test_bad_options_fail_with_one_clear_line(args, message):
-    p = run_script("train.py", *args, check=False)
-    assert p.returncode != 0 and message in p.stderr.strip().splitlines()[-1]
+def test_bad_options_fail_with_one_clear_line(args, message, capsys):
+    with pytest.raises(SystemExit) as e:
+        train.parse_config(args)
+    assert e.value.code == 2 and message in capsys.readouterr().err.strip().splitlines()[-1]
+
+
+def test_bad_option_from_the_command_line():
+    p = run_script("train.py", "--mode", "slow", check=False)
+    assert p.returncode == 2 and "unknown --mode" in p.stderr.strip().splitlines()[-1]
 
 
 def test_lawa_without_data_for_its_tokenizer_fails_with_one_line(tmp_path):
@@ -180,6 +190,8 @@ def test_help_is_the_dataclass_comments():
     assert text["robot_share"].startswith("share of robot clips") and text["robot_share"].endswith("out of the codes)")
     p = run_script("train.py", "--help")
     assert "fraction of demos per task for the policy (few-shot: 0.1)" in " ".join(p.stdout.split())
+    # The model flags' help is their model config's comment.
+    assert "a code whose usage share falls below this is refreshed" in " ".join(p.stdout.split())
 
 
 def test_equals_syntax_and_data_fraction():
@@ -191,12 +203,27 @@ def test_equals_syntax_and_data_fraction():
 
 
 def test_flow_time_shifts_reach_their_branches():
-    """--tau-shift sets the action branch's shift, --tau-shift-latent the latent one's
-    (0: the action's); the video branch keeps its own."""
+    """--tau-shift-action and --tau-shift-latent set their own branch's shift; the video
+    branch keeps its own."""
     _, w = train.model_configs(train.parse_config(["--tau-shift-latent", "1"]), [])
     assert (w.tau_shift_latent, w.tau_shift_action, w.tau_shift_video) == (1.0, 10.0, wam.WAMConfig.tau_shift_video)
-    _, w = train.model_configs(train.parse_config(["--tau-shift", "3"]), [])
-    assert (w.tau_shift_latent, w.tau_shift_action) == (3.0, 3.0)
+    _, w = train.model_configs(train.parse_config(["--tau-shift-action", "3"]), [])
+    assert (w.tau_shift_latent, w.tau_shift_action) == (10.0, 3.0)
+
+
+def test_model_flags_reach_their_configs_and_run_names():
+    """Each model flag lands in the nested config it names, and nothing else moves;
+    make_config (the study's entry) routes the same names."""
+    cfg = train.parse_config(["--aux", "flow", "--aux-grad", "1", "--refresh-threshold", "0.005", "--use-proprio",
+                              "--lambda-latent", "2", "--mode", "joint"])
+    t, w = train.model_configs(cfg, ["word"])
+    assert (t.aux, t.aux_grad, t.refresh_threshold) == ("flow", 1.0, 0.005)
+    assert (w.use_proprio, w.lambda_latent, w.mode, w.vocab) == (True, 2.0, "joint", ["word"])
+    assert train.tokenizer_name(cfg) == "tokenizer_rt0.005_flow_grad1"
+    assert train.make_config(aux="flow", aux_grad=1.0, refresh_threshold=0.005, use_proprio=True, lambda_latent=2.0,
+                             mode="joint") == cfg
+    default_t, default_w = train.model_configs(train.parse_config([]), ["word"])
+    assert default_t == tok.TokenizerConfig() and default_w.lambda_latent == wam.WAMConfig.lambda_latent
 
 
 def test_codebook_size_reaches_the_tokenizer_and_names_its_run():

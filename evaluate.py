@@ -28,6 +28,7 @@ import torch
 import experts
 import files
 import stats
+import tokenizer as tok
 import train
 import wam
 import xarm_env
@@ -294,8 +295,7 @@ def oracle_latents(tokenizer):
     future, as train.latent_targets makes the policy's targets: (n, F+1, H, W, 3) uint8
     -> (n, F, L, d_q)."""
     def encode(frames):
-        x = torch.as_tensor(frames).permute(0, 1, 4, 2, 3).float() / 255
-        return tokenizer.encode(x)[1]
+        return tokenizer.encode(tok.frames_to_float(frames))[1]
     return encode
 
 
@@ -572,7 +572,7 @@ def imagined_intentions(lawa, tokenizer, out_dir, tasks, seed):
         frames = []
         for _ in range(env.max_steps // lawa.cfg.horizon):
             actions, out = lawa.predict_action_chunk(obs, obs["instruction"], return_all=True, generator=g)
-            prev = torch.as_tensor(obs["base"]).permute(2, 0, 1)[None].float() / 255
+            prev = tok.frames_to_float(obs["base"])[None]
             imagined = []
             for k in range(lawa.cfg.video_frames):
                 prev, mask = tokenizer.decode(prev, out["latent"][:, k])
@@ -834,11 +834,14 @@ def main(argv=None):
     a = p.parse_args(argv)
     a.start, a.timing = time.time(), {}  # wall clock and its split, for eval_info.json
     a.modes = [m for m in a.modes.split(",") if m]
-    a.tasks = [t for t in a.tasks.split(",") if t]
+    try:
+        a.tasks = xarm_env.parse_tasks(a.tasks)
+    except ValueError as e:
+        p.error(str(e))
     a.perturb = list(xarm_env.PERTURBATIONS) if a.perturb == "all" else [x for x in a.perturb.split(",") if x]
     a.latent_intervention = (list(INTERVENTIONS) if a.latent_intervention == "all"
                              else [x for x in a.latent_intervention.split(",") if x])
-    for kind, given, known, also in (("mode", a.modes, wam.MODES, ""), ("task", a.tasks, xarm_env.TASKS, ""),
+    for kind, given, known, also in (("mode", a.modes, wam.MODES, ""),
                                      ("perturbation", a.perturb, xarm_env.PERTURBATIONS, " or all"),
                                      ("latent intervention", a.latent_intervention, INTERVENTIONS, " or all")):
         for x in given:

@@ -56,6 +56,13 @@ class TokenizerConfig:
     mask_dim: int = 64              # width of the SAM-style mask decoder
 
 
+def frames_to_float(frames):
+    """Camera frames as stored, uint8 (..., H, W, 3), as the models read them: float
+    (..., 3, H, W) in [0, 1]."""
+    x = torch.as_tensor(np.asarray(frames))
+    return x.movedim(-1, -3).float() / 255
+
+
 # ----------------------------------------------------------------------------
 # Building blocks
 # ----------------------------------------------------------------------------
@@ -586,7 +593,7 @@ class ClipSampler:
 
     @staticmethod
     def _to_torch(frames, masks, valid, src):
-        f = torch.from_numpy(np.stack(frames)).permute(0, 1, 4, 2, 3).float() / 255.0  # (B, T, 3, H, W)
+        f = frames_to_float(np.stack(frames))                                 # (B, T, 3, H, W)
         return {"frames": f, "masks": torch.from_numpy(np.stack(masks)), "valid": torch.from_numpy(np.stack(valid)),
                 "source": torch.tensor(src)}
 

@@ -462,7 +462,7 @@ def tokenizer_preview(model, sources, path, n=6):
     model.eval()
     sampler = tok.ClipSampler(sources, 2, seed=1)
     picks = [sampler.clip(i % len(sources), *_start(sampler, i % len(sources))) for i in range(n)]
-    frames = torch.from_numpy(np.stack([p[0] for p in picks])).permute(0, 1, 4, 2, 3).float() / 255
+    frames = tok.frames_to_float(np.stack([p[0] for p in picks]))                     # (n, T, 3, H, W)
     masks = torch.from_numpy(np.stack([p[1] for p in picks]))
     prev, target = frames[:, 0], frames[:, 1]
     _, lat = model.encode(frames)
@@ -583,9 +583,7 @@ class PolicyData:
                 out["latent_valid"].append(fut <= T - 1)
             out["instruction"].append(str(ep["language_instruction"][0]))
         to = lambda x, dt=torch.float32: torch.as_tensor(np.stack(x), dtype=dt)
-        base = to(out["base"]).permute(0, 3, 1, 2) / 255
-        wrist = to(out["wrist"]).permute(0, 3, 1, 2) / 255
-        future = to(out["future"]).permute(0, 1, 4, 2, 3) / 255
+        base, wrist, future = (tok.frames_to_float(np.stack(out[k])) for k in ("base", "wrist", "future"))
         if augment:  # the same random shift for o_t and its future frames; its own for the wrist
             base, future = random_shift(torch.cat([base[:, None], future], 1), augment, rng).split([1, cfg.video_frames], 1)
             base = base[:, 0]
@@ -640,7 +638,7 @@ def latent_targets(tokenizer, episodes, wcfg, batch=256):
     out = []
     s, F_ = wcfg.video_stride, wcfg.video_frames
     for ep in episodes:
-        frames = torch.as_tensor(ep["observation.images.base"]).permute(0, 3, 1, 2).float() / 255
+        frames = tok.frames_to_float(ep["observation.images.base"])                  # (T, 3, H, W)
         T = len(ep["action"])
         idx = clip_index(np.arange(T), s, F_ + 1, len(frames))
         lat = [tokenizer.encode(frames[torch.as_tensor(idx[i:i + batch])])[1] for i in range(0, T, batch)]

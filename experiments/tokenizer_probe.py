@@ -76,7 +76,7 @@ def probe_clips(ep, stride, frames_per_clip):
     T = len(ep["action"])
     ts = np.arange(0, T - stride, PROBE_EVERY)
     idx = train.clip_index(ts, stride, frames_per_clip, T)
-    frames = torch.as_tensor(ep["observation.images.base"]).permute(0, 3, 1, 2).float() / 255
+    frames = tok.frames_to_float(ep["observation.images.base"])
     return frames[torch.as_tensor(idx)], ts                                            # (n, F, 3, H, W)
 
 

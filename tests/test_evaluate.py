@@ -112,9 +112,11 @@ def test_perturb_and_interventions(tiny_runs, tmp_path):
     assert set(res["lawa"]) == {"camera", "language", "total"}
     # The perturbation reached the env: the same seed's first frame moves with the camera
     # and not with the instruction.
-    cap = {x: cv2.VideoCapture(str(tmp_path / "videos" / f"lawa_drawer_{x}_seed{xarm_env.EVAL_SEED_OFFSET}.mp4"))
-           for x in ("camera", "language")}
-    first = {x: c.read()[1] for x, c in cap.items()}
+    first = {}
+    for x in ("camera", "language"):
+        path = tmp_path / "videos" / f"lawa_drawer_{x}_seed{xarm_env.EVAL_SEED_OFFSET}.mp4"
+        ok, first[x] = cv2.VideoCapture(str(path)).read()
+        assert ok, f"no video of the {x} rollout at {path}"
     base = slice(0, first["camera"].shape[1] // 2)  # the base camera's half of the frame
     assert np.abs(first["camera"][:, base].astype(int) - first["language"][:, base]).mean() > 5
     p = run_script("evaluate.py", "--runs", str(tiny_runs), "--episodes", "2", "--tasks", "drawer",

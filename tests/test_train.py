@@ -95,10 +95,13 @@ def test_sigterm_checkpoints_and_resumes(tiny_data, tiny_runs, tmp_path):
     k = state["step"]
     assert 0 < k < 100000 and not state["done"]
     assert not list(out.glob("*.tmp*"))  # nothing half-written
-    # The same command resumes from step k (here stopping two steps later): every step logged once.
+    before = [json.loads(l) for l in open(out / "metrics.jsonl")][:k]
+    # The same command resumes from step k (here stopping two steps later): steps 1..k kept as
+    # they were (not trained again), k+1 and k+2 added, every step logged once.
     run_script(*cmd[1:], "--stop-after", str(k + 2))
     assert torch.load(out / "ckpt.pt", weights_only=True)["step"] == k + 2
-    assert [json.loads(l)["step"] for l in open(out / "metrics.jsonl")] == list(range(1, k + 3))
+    rows = [json.loads(l) for l in open(out / "metrics.jsonl")]
+    assert [r["step"] for r in rows] == list(range(1, k + 3)) and rows[:k] == before
 
 
 def test_nan_loss_stops_and_keeps_the_last_good_checkpoint(tmp_path):

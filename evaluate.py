@@ -5,7 +5,7 @@ and Figure 4, numbered as in the paper), side by side for fast / joint / lawa.
                                                    #   and where each first grasp went
   python evaluate.py --split test --episodes 50    # the same on the test seeds (final tables only)
   python evaluate.py --perturb all                 # Table 2: zero-shot robustness
-  python evaluate.py --latent-intervention all     # Table 3: Gaussian, shuffle, oracle
+  python evaluate.py --latent-intervention all     # Table 3: Gaussian, shuffle, the oracle (clean, noised)
   python evaluate.py --latency                     # Table 5: per-chunk latency, interleaved
   python evaluate.py --imagine                     # Figure 4 attention + imagined intentions
   python evaluate.py --compare A.json@mode=lawa B.json@mode=fast   # paired difference, same episodes
@@ -148,10 +148,11 @@ class EnvPool:
         self.close()
 
 
-def policy_chunks(model, observations, generators, latent_hook=None, latent=None):
+def policy_chunks(model, observations, generators, latent_hook=None, latent=None, latent_tau=0.0):
     """One batched policy call: a list of observations -> action chunks (n, H, A).
     Row i's noise comes from generators[i]; the batch is padded to a multiple of ROW_BLOCK.
-    latent: (n, F, L, d_q) latent actions given clean in place of the imagined ones (oracle)."""
+    latent: (n, F, L, d_q) latent actions shown in place of the imagined ones (the oracle),
+    at flow time latent_tau (0: clean; None: noised along the action's schedule; wam.sample)."""
     n = len(observations)
     pad = -n % ROW_BLOCK
     rows = observations + [observations[-1]] * pad
@@ -161,7 +162,7 @@ def policy_chunks(model, observations, generators, latent_hook=None, latent=None
     if latent is not None:
         latent = torch.cat([latent, latent[-1:].expand(pad, *latent.shape[1:])])
     return model.predict_action_chunk(obs, [o["instruction"] for o in rows], generator=gens, latent_hook=hook,
-                                      latent=latent)[:n]
+                                      latent=latent, latent_tau=latent_tau)[:n]
 
 
 class Episode:
@@ -215,14 +216,15 @@ class Episode:
 
 
 def rollouts(model, task, seeds, perturbation="none", severity=1.0, latent_hook=None, record=(),
-             exec_steps=EXEC_STEPS, num_envs=None, workers=0, timing=None, on_done=None, pool=None, oracle=None):
+             exec_steps=EXEC_STEPS, num_envs=None, workers=0, timing=None, on_done=None, pool=None, oracle=None,
+             oracle_tau=0.0):
     """Closed-loop episodes of one task from `seeds`, `num_envs` at a time. All live
     episodes share one policy call per chunk; an ended episode's slot takes the next
     seed at the next chunk boundary. Each episode's outcome depends only on its seed
     (its layout, and its policy noise from a generator seeded by it), not on N or on
     `workers`. latent_hook: generators -> hook (Table 3). oracle: base-camera futures
     (n, F+1, H, W, 3) uint8 -> latent actions (n, F, L, d_q), given to the policy clean in
-    place of its own (Table 3's oracle row; see oracle_latents). record: seeds to keep frames
+    place of its own at flow time oracle_tau (Table 3's oracle rows; see oracle_latents). record: seeds to keep frames
     of. timing: a dict that collects policy / env / render (/ oracle) seconds. pool: an EnvPool
     of this perturbation to reuse (else one is made and closed). Returns results in
     the order of `seeds`."""
@@ -255,7 +257,7 @@ def rollouts(model, task, seeds, perturbation="none", severity=1.0, latent_hook=
                 latent = oracle(np.stack([futures[i]["future"] for i in live]))
             t_oracle = time.perf_counter()
             chunks = policy_chunks(model, [slots[i].obs for i in live], [slots[i].generator for i in live], latent_hook,
-                                   latent)
+                                   latent, oracle_tau)
             t2 = time.perf_counter()
             for i, chunk in zip(live, chunks):
                 slots[i].queue = list(chunk[:exec_steps])
@@ -299,7 +301,10 @@ def oracle_latents(tokenizer):
     return encode
 
 
-INTERVENTIONS = ("gaussian", "shuffle", "oracle")  # Table 3's rows beside the unperturbed one
+# Table 3's rows beside the unperturbed one: the paper's two, then the expert's true future
+# given clean (oracle) or on the forward path at the action's flow time (oracle_noised).
+INTERVENTIONS = ("gaussian", "shuffle", "oracle", "oracle_noised")
+ORACLE_TAU = {"oracle": 0.0, "oracle_noised": None}
 
 
 def latent_hooks(cfg, sigma=1.0):
@@ -363,7 +368,7 @@ def find_policies(runs, modes):
 
 def evaluate_success(models, tasks, episodes, seed0, perturbation="none", severity=1.0, latent_hook=None,
                      videos_dir=None, videos_per=1, desc="eval", exec_steps=EXEC_STEPS, num_envs=None, workers=WORKERS,
-                     timing=None, oracle=None):
+                     timing=None, oracle=None, oracle_tau=0.0):
     """Every (mode, task, episode), episodes of a task `num_envs` at a time. latent_hook
     and oracle (Table 3) apply to LAWA only. Returns per-episode records, in (mode, task,
     seed) order."""
@@ -384,7 +389,7 @@ def evaluate_success(models, tasks, episodes, seed0, perturbation="none", severi
                 seeds = [seed0 + i for i in range(episodes)]
                 recorded = seeds[:videos_per] if videos_dir is not None else []
                 results = rollouts(model, task, seeds, perturbation, severity, hook, recorded, exec_steps, num_envs,
-                                   timing=timing, on_done=done, pool=pool, oracle=given)
+                                   timing=timing, on_done=done, pool=pool, oracle=given, oracle_tau=oracle_tau)
                 records += _records(mode, task, seeds, results, recorded, videos_dir, perturbation)
     bar.close()
     return records
@@ -696,13 +701,14 @@ def intervention_rows(model, tasks, episodes, seed0, rows, sigma=1.0, **rollout)
     or one of INTERVENTIONS). Returns its records (each naming its row) and {row: SR %}."""
     hooks = latent_hooks(model.cfg, sigma)
     oracle = None
-    if "oracle" in rows:  # the tokenizer the policy was trained on, found beside it
+    if set(rows) & set(ORACLE_TAU):  # the tokenizer the policy was trained on, found beside it
         path = model.source["path"]
         oracle = oracle_latents(train.load_tokenizer(train.policy_tokenizer(path, files.load_checkpoint(path))))
     records, summary = [], {}
     for name in rows:
         recs = evaluate_success({"lawa": model}, tasks, episodes, seed0, latent_hook=hooks.get(name),
-                                desc=f"lawa {name}", oracle=oracle if name == "oracle" else None, **rollout)
+                                desc=f"lawa {name}", oracle=oracle if name in ORACLE_TAU else None,
+                                oracle_tau=ORACLE_TAU.get(name, 0.0), **rollout)
         for r in recs:
             r["intervention"] = name
         records += recs

@@ -450,7 +450,8 @@ class WorldActionModel(nn.Module):
         to 0. latent_hook(y) perturbs the model-visible latent state (Table 3).
         latent: latent actions l (B, F, L, d_q) in codebook units shown in place of the
         imagined ones at every step, at flow time latent_tau (0: clean, Table 3's oracle;
-        1: as pure noise), and not denoised.
+        1: as pure noise; None: on the forward path at the action's flow time,
+        (1 - tau) l + tau eps with one eps per chunk), and not denoised.
         generator: one torch.Generator for the batch, or a list of one per row, so that
         a row's noise does not depend on which other rows share its batch.
         Returns {branch: clean sample}, plus last-step attention if asked."""
@@ -467,18 +468,22 @@ class WorldActionModel(nn.Module):
             if "latent" not in branches:
                 raise ValueError(f"a given latent needs a mode with a latent expert, not {cfg.mode!r}")
             branches = [b for b in branches if b != "latent"]
+            eps_latent = y["latent"]
             y["latent"] = ((latent.to(dev) - self.latent_mean) / self.latent_std).flatten(1, 2)  # (B, F*L, d_q)
         if cfg.action_regression:  # one step from the blank input gives the regressed chunk
             y["action"], steps = torch.zeros(shapes["action"], device=dev), 1
         weights = None
         for i in range(steps):
+            t_i = 1.0 - i / steps
             visible = dict(y)
+            if latent is not None and latent_tau is None:  # y_tau of the given l, Eq. (3)'s path
+                visible["latent"] = (1 - t_i) * y["latent"] + t_i * eps_latent
             if latent_hook is not None and "latent" in visible:
                 visible["latent"] = latent_hook(visible["latent"])
             last = need_weights and i == steps - 1
-            tau = {b: torch.full((B,), 1.0 - i / steps, device=dev) for b in branches}
+            tau = {b: torch.full((B,), t_i, device=dev) for b in branches}
             if latent is not None:
-                tau["latent"] = torch.full((B,), float(latent_tau), device=dev)
+                tau["latent"] = torch.full((B,), t_i if latent_tau is None else float(latent_tau), device=dev)
             v, w = self.denoise_step(visible, cache, tau, use_cache, last)
             weights = w if last else weights
             y = {**y, **{b: y[b] - (1.0 / steps) * v[b] for b in branches}}  # Euler: dtau = -1/steps

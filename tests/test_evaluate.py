@@ -121,11 +121,12 @@ def test_perturb_and_interventions(tiny_runs, tmp_path):
     assert np.abs(first["camera"][:, base].astype(int) - first["language"][:, base]).mean() > 5
     p = run_script("evaluate.py", "--runs", str(tiny_runs), "--episodes", "2", "--tasks", "drawer",
                    "--latent-intervention", "all", "--json", "--out", str(tmp_path))
-    assert set(_last_json(p)) == {"unperturbed", "gaussian", "shuffle", "oracle"}
-    info = json.load(open(tmp_path / "intervention_gaussian_shuffle_oracle_info.json"))
+    rows_named = ("unperturbed",) + evaluate.INTERVENTIONS
+    assert set(_last_json(p)) == set(rows_named)
+    info = json.load(open(tmp_path / ("intervention_" + "_".join(evaluate.INTERVENTIONS) + "_info.json")))
     rows = {(r["intervention"], r["seed"]): r for r in info["per_episode"]}
     seeds = [xarm_env.EVAL_SEED_OFFSET + i for i in range(2)]
-    assert set(rows) == {(k, s) for k in ("unperturbed", "gaussian", "shuffle", "oracle") for s in seeds}
+    assert set(rows) == {(k, s) for k in rows_named for s in seeds}
     # The hooks changed what the policy did (dropped, the unperturbed episodes would repeat);
     # the tiny policy's actions hardly read a latent, so the oracle shows itself by its look-ahead.
     for k in ("gaussian", "shuffle"):

@@ -204,6 +204,31 @@ def test_a_given_latent_is_shown_clean_and_steers_the_actions(monkeypatch):
         model("fast").sample(images, words, state, latent=l1)
 
 
+def test_a_given_latent_on_the_forward_path_follows_the_actions_flow_time(monkeypatch):
+    """latent_tau=None shows (1 - tau) l + tau eps at the action's tau at every step, with
+    eps the chunk's own initial latent noise: pure noise at the first step, near l at the last."""
+    m = model("lawa")
+    images, words, state = inputs()
+    shape = (2, m.cfg.video_frames, m.cfg.latent_tokens, m.cfg.code_dim)
+    l = torch.randn(shape, generator=torch.Generator().manual_seed(1))
+    seen, step = [], m.denoise_step
+
+    def spy(y, cache, tau, *a):
+        seen.append((y["latent"].clone(), {b: t.clone() for b, t in tau.items()}))
+        return step(y, cache, tau, *a)
+    monkeypatch.setattr(m, "denoise_step", spy)
+    m.sample(images, words, state, generator=torch.Generator().manual_seed(0), latent=l, latent_tau=None)
+    imagined = []
+    monkeypatch.setattr(m, "denoise_step", lambda y, *a: imagined.append(y["latent"].clone()) or step(y, *a))
+    m.sample(images, words, state, generator=torch.Generator().manual_seed(0))
+    eps = imagined[0]  # the same generator draws the same initial latent noise
+    shown = ((l - m.latent_mean) / m.latent_std).flatten(1, 2)
+    for i, (y, tau) in enumerate(seen):
+        t = 1 - i / m.cfg.denoise_steps
+        assert torch.equal(tau["latent"], tau["action"]) and float(tau["latent"][0]) == pytest.approx(t)
+        assert torch.allclose(y, (1 - t) * shown + t * eps, atol=1e-6)
+
+
 def test_flow_matching_recovers_a_bimodal_action_distribution():
     """Actions are +0.5 or -0.5 (all dims) with equal probability for the same
     observation: flow matching must produce both modes, not their mean."""

@@ -238,6 +238,9 @@ def test_flow_matching_recovers_a_bimodal_action_distribution():
     opt = torch.optim.AdamW(m.parameters(), 3e-3)
     B = 64
     images, words, state = inputs(B)
+    with torch.no_grad():  # one observation throughout: its stem features computed once (the
+        cached = m.observation_tokens(images, words, state)  # test is about the action flow, not the stem)
+    m.observation_tokens = lambda *a: cached
     for _ in range(400):
         sign = torch.randint(0, 2, (B, 1, 1)).float() * 2 - 1
         batch = {"base": images["base"], "wrist": images["wrist"], "words": words, "state": state,

@@ -223,9 +223,9 @@ def rollouts(model, task, seeds, perturbation="none", severity=1.0, latent_hook=
     seed at the next chunk boundary. Each episode's outcome depends only on its seed
     (its layout, and its policy noise from a generator seeded by it), not on N or on
     `workers`. latent_hook: generators -> hook (Table 3). oracle: base-camera futures
-    (n, F+1, H, W, 3) uint8 -> latent actions (n, F, L, d_q), given to the policy clean in
-    place of its own at flow time oracle_tau (Table 3's oracle rows; see oracle_latents). record: seeds to keep frames
-    of. timing: a dict that collects policy / env / render (/ oracle) seconds. pool: an EnvPool
+    (n, F+1, H, W, 3) uint8 -> latent actions (n, F, L, d_q), shown to the policy in place
+    of its own at flow time oracle_tau (Table 3's oracle rows; see oracle_latents). record:
+    seeds to keep frames of. timing: a dict that collects policy / env / render (/ oracle) seconds. pool: an EnvPool
     of this perturbation to reuse (else one is made and closed). Returns results in
     the order of `seeds`."""
     seeds, n = list(seeds), max(1, min(num_envs or NUM_ENVS, len(seeds)))

@@ -65,7 +65,7 @@ class TrainConfig:
                                     # fixed, so a shift moves where the block appears to be
     stop_after: int = 0             # stop (checkpointed, resumable) once this step is reached; 0 = never
     tokenizer: tok.TokenizerConfig = field(default_factory=tok.TokenizerConfig)  # the tokenizer's settings
-    policy: wam.WAMConfig = field(default_factory=wam.WAMConfig)  # the policy's (mode, vocabulary and shapes set here)
+    policy: wam.WAMConfig = field(default_factory=wam.WAMConfig)  # the policy's (model_configs sets its mode, vocabulary, shapes)
 
 
 # The model settings a run may change from the command line, each a flag of its own

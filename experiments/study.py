@@ -92,11 +92,17 @@ def _pretraining_jobs(cells):
     return jobs
 
 
-def study(out, budget_name="default", data="data"):
-    """Train and evaluate every cell, then latency, interventions and perturbations;
-    write <out>/study.json, study.md and plots. Finished work is skipped on a rerun."""
+def study(out, budget_name="default", data="data", only=None):
+    """Train and evaluate every cell (or the cells named in `only`), then latency,
+    interventions and perturbations on the full-data cells among them; write
+    <out>/study.json, study.md and plots. Finished work is skipped on a rerun."""
     b = STUDY_BUDGETS[budget_name]
     cells, tables = study_plan(b["seeds"])
+    if only:
+        unknown = sorted(set(only) - set(cells))
+        if unknown:
+            raise ValueError(f"unknown study cell(s) {', '.join(unknown)}; the plan's: {', '.join(cells)}")
+        cells = {n: c for n, c in cells.items() if n in only}
     runs, cell_dir = os.path.join(out, "runs"), os.path.join(out, "cells")
     os.makedirs(cell_dir, exist_ok=True)
     common = {"preset": b["preset"], "runs": runs, "data": data}
@@ -118,14 +124,16 @@ def study(out, budget_name="default", data="data"):
     # (no <runs>/<mode>/ckpt.pt exists under the study's runs, which are named by cell).
     jobs.append(("latency", 20, lambda: _study_extra(
         out, "latency", lambda: evaluate.latency(evaluate.latency_models(runs)[0], b["latency_chunks"]))))
-    full = {m: tables["table1"][(m, 1.0)][0] for m in wam.MODES}
-    for kind in ("gaussian", "shuffle"):
-        jobs.append((f"latent {kind}", 2.2 * len(b["tasks"]) * b["episodes"] * len(b["seeds"]),  # 2.2 s per episode (LAWA's unperturbed rate)
+    full = {m: tables["table1"][(m, 1.0)][0] for m in wam.MODES if tables["table1"][(m, 1.0)][0] in cells}
+    lawa_full = [n for n in tables["table1"][("lawa", 1.0)] if n in cells]
+    for kind in ("gaussian", "shuffle") if lawa_full else ():
+        jobs.append((f"latent {kind}", 2.2 * len(b["tasks"]) * b["episodes"] * len(lawa_full),  # 2.2 s per episode (LAWA's unperturbed rate)
                      lambda kind=kind: _study_extra(out, f"intervention_{kind}", lambda: _study_intervention(
-                         tables["table1"][("lawa", 1.0)], kind, b, out))))
+                         lawa_full, kind, b, out))))
     # 2.5 s per perturbed episode (the modes' unperturbed 1.8 s on average, raised: perturbed episodes fail, so run longer)
-    jobs.append(("perturbations", 2.5 * 3 * len(xarm_env.PERTURBATIONS) * len(b["tasks"]) * b["perturb_episodes"],
-                 lambda: _study_extra(out, "perturb", lambda: _study_perturb(full, b, runs))))
+    if full:
+        jobs.append(("perturbations", 2.5 * len(full) * len(xarm_env.PERTURBATIONS) * len(b["tasks"]) * b["perturb_episodes"],
+                     lambda: _study_extra(out, "perturb", lambda: _study_perturb(full, b, runs))))
     remaining = sum(e for _, e, _ in jobs)
     # Seconds spent per job, summed over every run of the command (a resumed job adds
     # its new time), so the study's total cost is known however often it was interrupted.
@@ -370,9 +378,11 @@ def main(argv=None):
                    help="step and episode budgets (default: about 3 hours on 2 cores)")
     p.add_argument("--out", default="results", help="output directory (runs/, cells/, study.md, study.json)")
     p.add_argument("--data", default="data", help="data root (collected there when missing)")
+    p.add_argument("--cells", default="", help="comma-separated cells of the plan to run (default: all), "
+                   "e.g. lawa_data1_seed0,fast_data1_seed0")
     a = p.parse_args(argv)
     try:
-        return study(a.out, a.budget, a.data)
+        return study(a.out, a.budget, a.data, [c for c in a.cells.split(",") if c])
     except (FileNotFoundError, ValueError, RuntimeError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 1

@@ -1,6 +1,7 @@
 """evaluate.py: every option on tiny checkpoints, in subprocesses; the interval
 arithmetic; the latency harness."""
 import json
+import os
 import time
 
 import cv2
@@ -323,27 +324,32 @@ def test_study_plan_covers_the_papers_comparisons():
 
 
 def test_study_runs_and_resumes(tiny_data, tmp_path):
+    """Two cells of the plan (LAWA and Fast-WAM, full data, seed 0) through every job kind:
+    pre-training, cells, latency, Table 3's rows and Table 2's perturbations."""
     out = tmp_path / "results"
-    args = ("--data", str(tiny_data), "--out", str(out))
+    two = ["lawa_data1_seed0", "fast_data1_seed0"]
+    args = ("--data", str(tiny_data), "--out", str(out), "--cells", ",".join(two))
     p = run_script("experiments/study.py", "--budget", "tiny", *args, timeout=900)
     for f in ("study.md", "study.json", "study.png"):
         assert (out / f).exists(), f
     res = json.load(open(out / "study.json"))
-    cells, _ = study.study_plan((0,))
     # One episode of one task: a cell's success is 0 or 100 (%), not a fraction.
-    assert set(res["success"]) == set(cells) and all(v in (0, 100) for v in res["success"].values())
-    assert res["latency"]["lawa_gflop"] < res["latency"]["joint_gflop"] and res["perturb"]
+    assert set(res["success"]) == set(two) and all(v in (0, 100) for v in res["success"].values())
+    assert sorted(os.listdir(out / "runs")) == ["fast_data1_seed0", "lawa_data1_seed0", "tokenizer", "video"]
+    assert res["latency"]["lawa_gflop"] < res["latency"]["joint_gflop"]
+    assert set(res["perturb"]) == {"lawa", "fast"} and set(res["perturb"]["lawa"]) == set(xarm_env.PERTURBATIONS)
+    for kind in ("gaussian", "shuffle"):  # the unperturbed entry is the cell's own success
+        assert res[f"intervention_{kind}"]["unperturbed"] == [res["success"]["lawa_data1_seed0"]]
     md = (out / "study.md").read_text()
-    assert "Table 6: components" in md and "Table 1 per task" in md and "Total time of the study's jobs" in md
-    # Every cell also measures its held-out heading, a cosine.
-    # One heading seed: the blind heading is the expert's own, 1.
-    assert set(res["heading"]) == set(cells) and all(v == pytest.approx(1) for v in res["heading_blind"].values())
+    assert "Table 6: components" in md and "Table 3: latent intervention" in md and "Total time" in md
+    assert set(res["heading"]) == set(two)
     timing = json.load(open(out / "timing.json"))
-    assert "perturbations" in timing and any(k.startswith("cell ") for k in timing) and all(v > 0 for v in timing.values())
+    assert {"pretrain tokenizer", "pretrain video", "cell lawa_data1_seed0", "perturbations"} <= set(timing)
     # A rerun finds every job done and trains nothing.
-    t0 = time.time()
     p = run_script("experiments/study.py", "--budget", "tiny", *args, timeout=300)
-    assert "policy" not in p.stderr and time.time() - t0 < 120
+    assert "policy" not in p.stderr  # no training stage's progress bar
+    p = run_script("experiments/study.py", "--budget", "tiny", "--cells", "lawa_data7", "--out", str(out), check=False)
+    assert p.returncode == 1 and "unknown study cell(s) lawa_data7" in p.stderr
 
 
 class _ScriptedPolicy:

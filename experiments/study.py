@@ -37,7 +37,8 @@ STUDY_BUDGETS = {
                     video_steps=300, policy_steps=700, episodes=6, heading_episodes=20, perturb_episodes=2,
                     latency_chunks=30),
     "tiny": dict(preset="tiny", seeds=(0,), tasks=("drawer",), tokenizer_steps=0, video_steps=0,
-                 policy_steps=0, episodes=1, heading_episodes=1, perturb_episodes=1, latency_chunks=3),
+                 policy_steps=0, episodes=1, heading_episodes=1, perturb_episodes=1, latency_chunks=3,
+                 workers=0),  # envs stepped in-process: a worker's start costs more than 1-episode cells
 }
 FEW_SHOT = 0.1
 # The paper's numbers (RoboCasa, Tables 1, 4 and 6), printed beside ours.
@@ -188,7 +189,8 @@ def _study_cell(name, c, b, common, cell_dir):
     if _train({**common, **c, "stage": "policy", "steps": b["policy_steps"], "out": run}) == "interrupted":
         return "interrupted"
     model, _ = train.load_policy(os.path.join(run, "ckpt.pt"))
-    recs = evaluate.evaluate_success({c["mode"]: model}, b["tasks"], b["episodes"], xarm_env.EVAL_SEED_OFFSET, desc=name)
+    recs = evaluate.evaluate_success({c["mode"]: model}, b["tasks"], b["episodes"], xarm_env.EVAL_SEED_OFFSET, desc=name,
+                                     workers=_workers(b))
     # The held-out heading: a continuous measure of whether the policy finds its first
     # target, informative where success is 0.
     heading, blind = {}, {}
@@ -198,6 +200,11 @@ def _study_cell(name, c, b, common, cell_dir):
         heading[task] = pol[c["mode"]]
     files.write_json(path, {"cell": c, "records": recs, "success": evaluate.aggregate(recs)[c["mode"]],
                             "heading": heading, "heading_blind": blind})
+
+
+def _workers(b):
+    """Environment worker processes for the budget's rollouts (outcomes do not depend on it)."""
+    return b.get("workers", evaluate.WORKERS)
 
 
 def _study_extra(out, name, fn):
@@ -214,7 +221,8 @@ def _study_intervention(names, kind, b, out):
         cell = files.read_json(os.path.join(out, "cells", name + ".json"))
         res["unperturbed"].append(cell["success"]["average"]["pc_success"])
         model, _ = train.load_policy(os.path.join(out, "runs", name, "ckpt.pt"))
-        _, summary = evaluate.intervention_rows(model, b["tasks"], b["episodes"], xarm_env.EVAL_SEED_OFFSET, [kind])
+        _, summary = evaluate.intervention_rows(model, b["tasks"], b["episodes"], xarm_env.EVAL_SEED_OFFSET, [kind],
+                                                workers=_workers(b))
         res[kind].append(summary[kind])
     return res
 
@@ -222,7 +230,7 @@ def _study_intervention(names, kind, b, out):
 def _study_perturb(full, b, runs):
     models = {m: train.load_policy(os.path.join(runs, name, "ckpt.pt"))[0] for m, name in full.items()}
     _, summary = evaluate.perturbation_rows(models, b["tasks"], b["perturb_episodes"], xarm_env.EVAL_SEED_OFFSET,
-                                            xarm_env.PERTURBATIONS)
+                                            xarm_env.PERTURBATIONS, workers=_workers(b))
     return {m: {x: v for x, v in per.items() if x != "total"} for m, per in summary.items()}
 
 

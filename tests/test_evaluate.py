@@ -71,14 +71,13 @@ def test_success_table_outputs_and_determinism(tiny_runs, tmp_path):
     assert info["per_episode"][0]["seed"] >= 1_000_000  # disjoint from training seeds
     for f in ("results.md", "success.png"):
         assert (tmp_path / "a" / f).exists()
-    import cv2
     vids = list((tmp_path / "a" / "videos").glob("*.mp4"))
     assert len(vids) == 3
     cap = cv2.VideoCapture(str(vids[0]))
     assert cap.read()[0] and cap.get(cv2.CAP_PROP_FRAME_COUNT) > 1
     still = cv2.imread(str(vids[0])[:-4] + ".png")  # six frames (base | wrist, 64 x 128 each) at 2x
     assert still is not None and still.shape == (128, 2 * (6 * 128 + 5 * 2), 3)
-    run_script(*args, "--out", str(tmp_path / "b"), "--videos", "0")
+    run_script(*args, "--out", str(tmp_path / "b"), "--videos", "0", "--workers", "0")  # in-process envs, same records
     a = json.load(open(tmp_path / "a" / "eval_info.json"))["per_episode"]
     b = json.load(open(tmp_path / "b" / "eval_info.json"))["per_episode"]
     assert a == b
@@ -108,7 +107,7 @@ def test_latency_option(tmp_path):
 
 def test_perturb_and_interventions(tiny_runs, tmp_path):
     p = run_script("evaluate.py", "--runs", str(tiny_runs), "--episodes", "1", "--tasks", "drawer", "--modes",
-                   "fast,lawa", "--perturb", "camera,language", "--json", "--out", str(tmp_path))
+                   "fast,lawa", "--perturb", "camera,language", "--json", "--out", str(tmp_path), "--workers", "0")
     res = _last_json(p)
     assert set(res["lawa"]) == {"camera", "language", "total"}
     # The perturbation reached the env: the same seed's first frame moves with the camera
@@ -121,7 +120,7 @@ def test_perturb_and_interventions(tiny_runs, tmp_path):
     base = slice(0, first["camera"].shape[1] // 2)  # the base camera's half of the frame
     assert np.abs(first["camera"][:, base].astype(int) - first["language"][:, base]).mean() > 5
     p = run_script("evaluate.py", "--runs", str(tiny_runs), "--episodes", "2", "--tasks", "drawer",
-                   "--latent-intervention", "all", "--json", "--out", str(tmp_path))
+                   "--latent-intervention", "all", "--json", "--out", str(tmp_path), "--workers", "0")
     rows_named = ("unperturbed",) + evaluate.INTERVENTIONS
     assert set(_last_json(p)) == set(rows_named)
     info = json.load(open(tmp_path / ("intervention_" + "_".join(evaluate.INTERVENTIONS) + "_info.json")))
@@ -293,19 +292,24 @@ def test_heading_agreement_measures_what_it_says(tiny_runs, tmp_path):
     assert res["blind"]["held_out"]["drawer"] == pytest.approx(blind, abs=1e-6) == pytest.approx(1, abs=1e-6)
 
 
-def test_missing_and_corrupt_checkpoints(tmp_path):
-    p = run_script("evaluate.py", "--runs", str(tmp_path), check=False)
-    assert p.returncode == 1 and "no trained policy" in p.stderr.strip().splitlines()[-1]
+def test_missing_and_corrupt_checkpoints(tmp_path, capsys):
+    """In-process (main returns the exit code; argparse exits 2): one error line each."""
+    last = lambda: capsys.readouterr().err.strip().splitlines()[-1]
+    assert evaluate.main(["--runs", str(tmp_path), "--out", str(tmp_path / "eval")]) == 1
+    assert "no trained policy" in last()
     (tmp_path / "lawa").mkdir()
     (tmp_path / "lawa" / "ckpt.pt").write_bytes(b"garbage")
-    p = run_script("evaluate.py", "--runs", str(tmp_path), check=False)
-    last = p.stderr.strip().splitlines()[-1]
-    assert p.returncode == 1 and "corrupt" in last and "ckpt.pt" in last
-    p = run_script("evaluate.py", "--perturb", "earthquake", check=False)
-    assert p.returncode == 2 and "unknown perturbation" in p.stderr
-    p = run_script("experiments/tokenizer_probe.py", "--runs", str(tmp_path), check=False)
-    last = p.stderr.strip().splitlines()[-1]
-    assert p.returncode == 1 and "python train.py --stage tokenizer" in last
+    assert evaluate.main(["--runs", str(tmp_path), "--out", str(tmp_path / "eval")]) == 1
+    line = last()
+    assert "corrupt" in line and "ckpt.pt" in line
+    with pytest.raises(SystemExit) as e:
+        evaluate.main(["--perturb", "earthquake"])
+    assert e.value.code == 2 and "unknown perturbation" in last()
+    assert tokenizer_probe.main(["--runs", str(tmp_path)]) == 1
+    assert "python train.py --stage tokenizer" in last()
+    # The same, once, as a user runs it.
+    p = run_script("evaluate.py", "--runs", str(tmp_path / "nothing"), check=False)
+    assert p.returncode == 1 and "no trained policy" in p.stderr.strip().splitlines()[-1]
 
 
 def test_study_plan_covers_the_papers_comparisons():
@@ -344,7 +348,7 @@ def test_study_runs_and_resumes(tiny_data, tmp_path):
     assert "Table 6: components" in md and "Table 3: latent intervention" in md and "Total time" in md
     assert set(res["heading"]) == set(two)
     timing = json.load(open(out / "timing.json"))
-    assert {"pretrain tokenizer", "pretrain video", "cell lawa_data1_seed0", "perturbations"} <= set(timing)
+    assert {"cell lawa_data1_seed0", "cell fast_data1_seed0", "perturbations"} <= set(timing)  # jobs over 1 s
     # A rerun finds every job done and trains nothing.
     p = run_script("experiments/study.py", "--budget", "tiny", *args, timeout=300)
     assert "policy" not in p.stderr  # no training stage's progress bar

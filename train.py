@@ -751,11 +751,11 @@ def parse_config(argv=None):
     """Every TrainConfig field, and the model settings in TOKENIZER_FLAGS and
     POLICY_FLAGS, as a flag (--data-fraction 0.1 or --data-fraction=0.1)."""
     p = argparse.ArgumentParser(description="Train the LAWA tokenizer, video expert or policy.")
+    own = [f.name for f in dataclasses.fields(TrainConfig) if f.name not in ("tokenizer", "policy")]
     flags = []  # (field, its class's comments)
-    for cls, names in ((TrainConfig, None), (tok.TokenizerConfig, TOKENIZER_FLAGS), (wam.WAMConfig, POLICY_FLAGS)):
+    for cls, names in ((TrainConfig, own), (tok.TokenizerConfig, TOKENIZER_FLAGS), (wam.WAMConfig, POLICY_FLAGS)):
         comments = field_comments(cls)
-        flags += [(f, comments) for f in dataclasses.fields(cls)
-                  if (f.name in names if names else f.name not in ("tokenizer", "policy"))]
+        flags += [(f, comments) for f in dataclasses.fields(cls) if f.name in names]
     for f, comments in flags:
         flag = "--" + f.name.replace("_", "-")
         text = comments.get(f.name, "").replace("%", "%%")  # argparse formats help with %

@@ -35,7 +35,7 @@ import xarm_env  # noqa: E402
 STUDY_BUDGETS = {
     "default": dict(preset="default", seeds=(0, 1, 2), tasks=xarm_env.TASKS, tokenizer_steps=500,
                     video_steps=300, policy_steps=700, episodes=6, heading_episodes=20, perturb_episodes=2,
-                    latency_chunks=30),
+                    latency_chunks=30, workers=evaluate.WORKERS),
     "tiny": dict(preset="tiny", seeds=(0,), tasks=("drawer",), tokenizer_steps=0, video_steps=0,
                  policy_steps=0, episodes=1, heading_episodes=1, perturb_episodes=1, latency_chunks=3,
                  workers=0),  # envs stepped in-process: a worker's start costs more than 1-episode cells
@@ -125,7 +125,8 @@ def study(out, budget_name="default", data="data", only=None):
     # (no <runs>/<mode>/ckpt.pt exists under the study's runs, which are named by cell).
     jobs.append(("latency", 20, lambda: _study_extra(
         out, "latency", lambda: evaluate.latency(evaluate.latency_models(runs)[0], b["latency_chunks"]))))
-    full = {m: tables["table1"][(m, 1.0)][0] for m in wam.MODES if tables["table1"][(m, 1.0)][0] in cells}
+    # Tables 2 and 3 run on the full-data cells present: seed 0 of each mode, every LAWA seed.
+    full = {m: name for m in wam.MODES if (name := tables["table1"][(m, 1.0)][0]) in cells}
     lawa_full = [n for n in tables["table1"][("lawa", 1.0)] if n in cells]
     for kind in ("gaussian", "shuffle") if lawa_full else ():
         jobs.append((f"latent {kind}", 2.2 * len(b["tasks"]) * b["episodes"] * len(lawa_full),  # 2.2 s per episode (LAWA's unperturbed rate)
@@ -190,7 +191,7 @@ def _study_cell(name, c, b, common, cell_dir):
         return "interrupted"
     model, _ = train.load_policy(os.path.join(run, "ckpt.pt"))
     recs = evaluate.evaluate_success({c["mode"]: model}, b["tasks"], b["episodes"], xarm_env.EVAL_SEED_OFFSET, desc=name,
-                                     workers=_workers(b))
+                                     workers=b["workers"])
     # The held-out heading: a continuous measure of whether the policy finds its first
     # target, informative where success is 0.
     heading, blind = {}, {}
@@ -200,11 +201,6 @@ def _study_cell(name, c, b, common, cell_dir):
         heading[task] = pol[c["mode"]]
     files.write_json(path, {"cell": c, "records": recs, "success": evaluate.aggregate(recs)[c["mode"]],
                             "heading": heading, "heading_blind": blind})
-
-
-def _workers(b):
-    """Environment worker processes for the budget's rollouts (outcomes do not depend on it)."""
-    return b.get("workers", evaluate.WORKERS)
 
 
 def _study_extra(out, name, fn):
@@ -222,7 +218,7 @@ def _study_intervention(names, kind, b, out):
         res["unperturbed"].append(cell["success"]["average"]["pc_success"])
         model, _ = train.load_policy(os.path.join(out, "runs", name, "ckpt.pt"))
         _, summary = evaluate.intervention_rows(model, b["tasks"], b["episodes"], xarm_env.EVAL_SEED_OFFSET, [kind],
-                                                workers=_workers(b))
+                                                workers=b["workers"])
         res[kind].append(summary[kind])
     return res
 
@@ -230,7 +226,7 @@ def _study_intervention(names, kind, b, out):
 def _study_perturb(full, b, runs):
     models = {m: train.load_policy(os.path.join(runs, name, "ckpt.pt"))[0] for m, name in full.items()}
     _, summary = evaluate.perturbation_rows(models, b["tasks"], b["perturb_episodes"], xarm_env.EVAL_SEED_OFFSET,
-                                            xarm_env.PERTURBATIONS, workers=_workers(b))
+                                            xarm_env.PERTURBATIONS, workers=b["workers"])
     return {m: {x: v for x, v in per.items() if x != "total"} for m, per in summary.items()}
 
 

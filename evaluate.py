@@ -346,19 +346,25 @@ def file_hash(path):
     return h.hexdigest()[:16]
 
 
+def policy_from(path):
+    """The EMA policy of a checkpoint; it keeps the checkpoint's path and hash in .source
+    (for the result files, and to find the tokenizer it was trained on)."""
+    model, state = train.load_policy(path)
+    if not state.get("done"):
+        print(f"warning: {path} is from an unfinished run; evaluating it anyway", file=sys.stderr)
+    model.source = {"path": os.path.abspath(path), "sha256": file_hash(path), "done": bool(state.get("done"))}
+    return model
+
+
 def find_policies(runs, modes):
-    """{mode: EMA policy} from <runs>/<mode>/ckpt.pt; each model keeps its checkpoint's
-    path and hash in .source (for eval_info.json)."""
+    """{mode: EMA policy} from <runs>/<mode>/ckpt.pt (see policy_from)."""
     found = {}
     for m in modes:
         path = os.path.join(runs, m, "ckpt.pt")
         if os.path.exists(path):
-            model, state = train.load_policy(path)
-            if not state.get("done"):
-                print(f"warning: {path} is from an unfinished run; evaluating it anyway", file=sys.stderr)
+            model = policy_from(path)
             if model.cfg.mode != m:
                 raise ValueError(f"checkpoint {path} is a {model.cfg.mode!r} model, expected {m!r}")
-            model.source = {"path": os.path.abspath(path), "sha256": file_hash(path), "done": bool(state.get("done"))}
             found[m] = model
     if not found:
         raise FileNotFoundError(f"no trained policy under {runs}/{{{','.join(modes)}}}/ckpt.pt; "
@@ -504,12 +510,13 @@ def chunk_flops(fn):
 
 def latency_models(runs, device="cpu"):
     """Each mode's policy from <runs>/<mode>/ckpt.pt, or at random init where none exists
-    (latency does not depend on the weights); loaded once for every row of Table 5."""
+    or `runs` is None (latency does not depend on the weights); loaded once for every row
+    of Table 5."""
     vocab = train.instruction_vocabulary()
     models, source = {}, {}
     for mode in wam.MODES:
-        path = os.path.join(runs, mode, "ckpt.pt")
-        if os.path.exists(path):
+        path = os.path.join(runs, mode, "ckpt.pt") if runs else ""
+        if path and os.path.exists(path):
             models[mode], source[mode] = train.load_policy(path, device)[0], path
         else:
             torch.manual_seed(0)
@@ -605,42 +612,54 @@ def imagined_intentions(lawa, tokenizer, out_dir, tasks, seed):
     return written
 
 
-def attention_maps(models, out_dir, tasks, seed):
-    """Figure 4: the action tokens' last-layer attention over the base-camera tokens (the
-    first 16 obs tokens), for fast and lawa, a few steps into an episode of each task."""
+def expert_state(task, seed, steps=10):
+    """The observation a few steps into an episode driven by the scripted expert, once the
+    arm is moving: one state, the same for every policy shown on it (Figure 4)."""
+    env = xarm_env.make_env(task)
+    obs, _ = env.reset(seed=seed)
+    expert = experts.Expert(env)
+    for _ in range(steps):
+        obs, *_ = env.step(expert.act())
+    env.close()
+    return obs
+
+
+@torch.no_grad()
+def attention_row(model, tasks, seed):
+    """Figure 4, one policy: the action tokens' last-layer attention over the base-camera
+    tokens (the first 16 obs tokens) at each task's expert_state, laid over the image.
+    Returns (64, 64 * len(tasks), 3) uint8."""
     import cv2
+    row = []
+    for task in tasks:
+        obs = expert_state(task, seed)
+        g = torch.Generator().manual_seed(seed)  # seeded, so the map is the same on every run
+        _, out = model.predict_action_chunk(obs, obs["instruction"], return_all=True, need_weights=True, generator=g)
+        w = out["attention"][0]                                   # (h, S_q, S_obs + S_q)
+        n_act, n_tok = model.cfg.horizon, model.cfg.frame_tokens
+        att = w[:, -n_act:, :n_tok].mean((0, 1))                  # action rows, base-camera columns
+        side = int(math.isqrt(n_tok))
+        heat = cv2.resize((att / att.max()).view(side, side).numpy(), (64, 64), interpolation=cv2.INTER_CUBIC)
+        color = cv2.applyColorMap((np.clip(heat, 0, 1) * 255).astype(np.uint8), cv2.COLORMAP_JET)[..., ::-1]
+        row.append((0.55 * obs["base"] + 0.45 * color).astype(np.uint8))
+    return np.concatenate(row, 1)
+
+
+def write_attention(rows, path):
+    """Figure 4: attention rows (one per policy, top to bottom) as one image, 3x enlarged."""
+    import cv2
+    img = np.concatenate(rows, 0)
+    files.save_image(path, cv2.resize(img, (img.shape[1] * 3, img.shape[0] * 3), interpolation=cv2.INTER_NEAREST))
+    return path
+
+
+def attention_maps(models, out_dir, tasks, seed):
+    """Figure 4 for Fast-WAM (top) and LAWA (bottom), on the same expert-driven states."""
+    rows = [attention_row(models[m], tasks, seed) for m in ("fast", "lawa") if m in models]
+    if not rows:
+        return []
     os.makedirs(out_dir, exist_ok=True)
-    written, tiles = [], []
-    for mode in ("fast", "lawa"):
-        if mode not in models:
-            continue
-        model = models[mode]
-        row = []
-        for task in tasks:
-            env = xarm_env.make_env(task)
-            obs, _ = env.reset(seed=seed)
-            g = torch.Generator().manual_seed(seed)  # seeded, so the map is the same on every run
-            for _ in range(10):  # a few steps in, once the arm is moving
-                obs, *_ = env.step(model.predict_action_chunk(obs, obs["instruction"], generator=g)[0][0])
-            env.close()
-            _, out = model.predict_action_chunk(obs, obs["instruction"], return_all=True, need_weights=True,
-                                                generator=g)
-            w = out["attention"][0]                                   # (h, S_q, S_obs + S_q)
-            n_act, n_tok = model.cfg.horizon, model.cfg.frame_tokens
-            att = w[:, -n_act:, :n_tok].mean((0, 1))                  # action rows, base-camera columns
-            g = int(math.isqrt(n_tok))
-            heat = cv2.resize((att / att.max()).view(g, g).numpy(), (64, 64), interpolation=cv2.INTER_CUBIC)
-            color = cv2.applyColorMap((np.clip(heat, 0, 1) * 255).astype(np.uint8), cv2.COLORMAP_JET)[..., ::-1]
-            row.append((0.55 * obs["base"] + 0.45 * color).astype(np.uint8))
-        tiles.append(np.concatenate(row, 1))
-    if tiles:
-        img = np.concatenate(tiles, 0)
-        img = cv2.resize(img, (img.shape[1] * 3, img.shape[0] * 3), interpolation=cv2.INTER_NEAREST)
-        path = os.path.join(out_dir, "attention.png")
-        with files.atomic_path(path) as tmp:
-            cv2.imwrite(tmp, img[..., ::-1])
-        written.append(path)
-    return written
+    return [write_attention(rows, os.path.join(out_dir, "attention.png"))]
 
 
 # ----------------------------------------------------------------------------

@@ -1,22 +1,31 @@
-"""The study: every comparison of the paper at CPU scale, trained and evaluated by one
-resumable command (Experiments: Tables 1-6 and Figure 5; Table 7 and Figure 4 are evaluate.py commands).
+"""The study: every table and figure of the paper's experiments at CPU scale, numbered as
+the paper numbers them, at the README's defaults, on the test seeds (Experiments).
 
-  python experiments/study.py                 # about 3 hours on 2 cores: results/study.md, .json, .png
-  python experiments/study.py --budget tiny   # the whole pipeline in a minute (the tests use it)
+  python experiments/study.py                  # the whole plan (about 24 h on 2 cores), resumable
+  python experiments/study.py --list           # its cells, and what each one feeds
+  python experiments/study.py --cells lawa_data1_seed0,fast_data1_seed0    # a part of it
+  python experiments/study.py --report         # the tables from the cells finished so far
+  python experiments/study.py --budget tiny    # the whole pipeline in a minute (the tests)
 
-Each policy of a table cell is trained once (train.py's stages, called directly) and
-evaluated with evaluate.py's functions on held-out seeds; finished cells are skipped on
-a rerun, so an interrupted study resumes where it stopped.
+Table 1: Fast-WAM, Joint-WAM, LAWA, few-shot (10% of the demos) and full, three training
+seeds. Table 2: the seven perturbations at severity 1 and 0.5 (each mode's first seed).
+Table 3: Gaussian, shuffle and the oracle on every full-data LAWA seed. Table 4: without
+the egocentric clips. Table 5: latency per chunk at batch 1 and the evaluation's batch,
+with GFLOP. Table 6: the components. Table 7: Fast-WAM and LAWA at 25 / 50 / 100% of the
+demos. Figure 4: both modes' attention on the same expert-driven states. Figure 5: 10 /
+50 / 100% of the egocentric clips.
 
-Its budget is smaller than a single default run's: 3 seeds x 2 data fractions x 3 modes
-of 700 policy steps each (the default `python train.py` trains 2500), so its cells
-compare the modes with each other at that budget; Table 1 in the README is the default
-run. "About 3 hours" was measured on an earlier machine about 2.5x faster than the
-latest one (the README's training budget).
+A cell is one policy, trained by train.py's stages at their defaults (`python train.py`
+with the cell's flags) and evaluated on the test seeds by evaluate.py's functions, with
+every table that reads it, in one job; its result is a small JSON file of per-episode
+outcomes (<out>/cells/<name>.json). A finished cell needs neither its checkpoint nor a
+rerun, so the study can run in parts, across machines or sessions, and its report is
+built from whatever cells exist. Every ordering the paper claims is a paired difference
+on the same test episodes, with one word: reproduced, not reproduced, or unsettled.
 """
 import argparse
-import json
 import os
+import subprocess
 import sys
 import time
 
@@ -25,67 +34,102 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # the repository root
 import evaluate  # noqa: E402  (after the path: run as python experiments/study.py)
 import files  # noqa: E402
-from experiments.heading import heading_agreement  # noqa: E402
+import stats  # noqa: E402
 import train  # noqa: E402
 import wam  # noqa: E402
 import xarm_env  # noqa: E402
 
-# Step and episode budgets per study preset. "default" is sized for 3 hours on 2 cores
-# (the sizes in `STUDY_BUDGETS`); "tiny" is for the tests.
+# The study's budgets. "default" is the README's: train.py's default steps (the preset's),
+# 50 test episodes per task, Table 2 at 20; "tiny" is for the tests.
 STUDY_BUDGETS = {
-    "default": dict(preset="default", seeds=(0, 1, 2), tasks=xarm_env.TASKS, tokenizer_steps=500,
-                    video_steps=300, policy_steps=700, episodes=6, heading_episodes=20, perturb_episodes=2,
-                    latency_chunks=30, workers=evaluate.WORKERS),
-    "tiny": dict(preset="tiny", seeds=(0,), tasks=("drawer",), tokenizer_steps=0, video_steps=0,
-                 policy_steps=0, episodes=1, heading_episodes=1, perturb_episodes=1, latency_chunks=3,
-                 workers=0),  # envs stepped in-process: a worker's start costs more than 1-episode cells
+    "default": dict(preset="default", seeds=(0, 1, 2), ablation_seeds=(0,), tasks=xarm_env.TASKS, split="test",
+                    episodes=50, perturb_episodes=20, severities=(1.0, 0.5), latency_chunks=30,
+                    latency_batches=(1, evaluate.NUM_ENVS), num_envs=evaluate.NUM_ENVS, workers=evaluate.WORKERS),
+    # Envs stepped in-process (workers 0): a worker's start costs more than a 1-episode cell.
+    "tiny": dict(preset="tiny", seeds=(0, 1), ablation_seeds=(0,), tasks=("drawer",), split="test", episodes=1,
+                 perturb_episodes=1, severities=(1.0,), latency_chunks=3, latency_batches=(1,),
+                 num_envs=evaluate.NUM_ENVS, workers=0),
 }
 FEW_SHOT = 0.1
-# The paper's numbers (RoboCasa, Tables 1, 4 and 6), printed beside ours.
-PAPER = {"table1": {("fast", FEW_SHOT): 56.0, ("fast", 1.0): 76.3, ("joint", FEW_SHOT): 64.1,
-                    ("joint", 1.0): 78.8, ("lawa", FEW_SHOT): 65.6, ("lawa", 1.0): 80.8},
-         "table4_noego": {("fast", FEW_SHOT): 54.5, ("fast", 1.0): 74.6, ("joint", FEW_SHOT): 63.1,
-                          ("joint", 1.0): 78.3, ("lawa", FEW_SHOT): 59.7, ("lawa", 1.0): 76.3},
-         "table6": {"none": (54.5, 74.6), "+LA": (59.7, 76.3), "+LA+EP": (64.8, 79.3),
-                    "+LA+EP+Flow": (63.5, 78.6), "+LA+EP+Mask": (65.6, 80.8)},
-         "latency_ms": {"fast": 196.5, "joint": 593.1, "lawa": 338.5}}
+DATA_SCALE = (0.25, 0.5, 1.0)   # Table 7's shares of the demos
+EGO_SCALE = (0.1, 0.5, 1.0)     # Figure 5's shares of the egocentric clips
+TABLE3_ROWS = ("gaussian", "shuffle", "oracle")
+# Table 6's rows: (row, mode, cell settings). The auxiliary losses shape the latent, as in
+# the paper (aux_grad = 1); "none" is Fast-WAM without egocentric pre-training.
+TABLE6_ROWS = (("none", "fast", dict(no_ego=True)), ("+LA", "lawa", dict(no_ego=True, aux="none")),
+               ("+LA+EP", "lawa", dict(aux="none")), ("+LA+EP+Flow", "lawa", dict(aux="flow", aux_grad=1.0)),
+               ("+LA+EP+Mask", "lawa", dict(aux="mask", aux_grad=1.0)))
+
+# The paper's numbers, printed beside ours: Table 1 (RoboCasa; Table 4's with-ego column is
+# Table 1's), Table 2 (LIBERO-Plus), Table 3, Table 5 (A800), Table 6, Table 7 (real xArm7:
+# Gear, Battery, Block, Laboratory), Figure 5 (LAWA with 10% -> 100% of the ego clips).
+PAPER = {
+    "table1": {("fast", FEW_SHOT): 56.0, ("fast", 1.0): 76.3, ("joint", FEW_SHOT): 64.1, ("joint", 1.0): 78.8,
+               ("lawa", FEW_SHOT): 65.6, ("lawa", 1.0): 80.8},
+    "table2": {"fast": dict(camera=24.9, robot=50.7, language=76.9, light=89.2, background=62.3, noise=58.0,
+                            layout=67.7, total=60.0),
+               "joint": dict(camera=47.2, robot=65.3, language=91.8, light=94.8, background=57.6, noise=61.0,
+                             layout=78.9, total=70.4),
+               "lawa": dict(camera=69.2, robot=66.7, language=62.8, light=96.2, background=64.5, noise=85.5,
+                            layout=78.6, total=74.4)},
+    "table3": {"unperturbed": 80.8, "gaussian": 52.2, "shuffle": 56.4},
+    "table4_noego": {("fast", FEW_SHOT): 54.5, ("fast", 1.0): 74.6, ("joint", FEW_SHOT): 63.1, ("joint", 1.0): 78.3,
+                     ("lawa", FEW_SHOT): 59.7, ("lawa", 1.0): 76.3},
+    "table5_ms": {"fast": 196.5, "joint": 593.1, "lawa": 338.5},
+    "table6": {"none": (54.5, 74.6), "+LA": (59.7, 76.3), "+LA+EP": (64.8, 79.3), "+LA+EP+Flow": (63.5, 78.6),
+               "+LA+EP+Mask": (65.6, 80.8)},
+    "table7": {("fast", 0.25): 8.8, ("lawa", 0.25): 40.0, ("fast", 0.5): 20.0, ("lawa", 0.5): 56.3,
+               ("fast", 1.0): 33.8, ("lawa", 1.0): 67.5},
+    "figure5": {("lawa", 0.1): 77.2, ("lawa", 1.0): 80.8},
+}
 
 
-def study_plan(seeds):
-    """Every policy the study trains (deduplicated, by name) and which table cell each
-    fills. The variants' defaults are Table 1 cells, so they are trained once."""
+def cell_name(mode, seed=0, data_fraction=1.0, no_ego=False, ego_fraction=1.0, aux="mask", aux_grad=0.0):
+    return (f"{mode}_data{data_fraction:g}_seed{seed}" + ("_noego" if no_ego else "")
+            + (f"_ego{ego_fraction:g}" if ego_fraction < 1 else "") + ("" if aux == "mask" else f"_aux{aux}")
+            + (f"_grad{aux_grad:g}" if aux_grad else ""))
+
+
+def study_plan(seeds, ablation_seeds=(0,)):
+    """Every policy the study trains (by name: a setting shared by two tables is trained
+    once), the table groups that read them ({table: {key: [cell per training seed]}}), and
+    what each cell is evaluated on beyond Table 1's success ({cell: ["table2", ...]})."""
     cells = {}
 
-    def cell(mode, seed=0, fraction=1.0, no_ego=False, ego_fraction=1.0, aux="mask", aux_grad=0.0):
-        name = (f"{mode}_data{fraction:g}_seed{seed}" + ("_noego" if no_ego else "")
-                + (f"_ego{ego_fraction:g}" if ego_fraction < 1 else "") + ("" if aux == "mask" else f"_aux{aux}")
-                + (f"_grad{aux_grad:g}" if aux_grad else ""))
-        cells[name] = dict(mode=mode, seed=seed, data_fraction=fraction, no_ego=no_ego,
-                           ego_fraction=ego_fraction, aux=aux, aux_grad=aux_grad)
-        return name
+    def cell(mode, seed, data_fraction, **kw):
+        c = dict(mode=mode, seed=seed, data_fraction=data_fraction, no_ego=False, ego_fraction=1.0, aux="mask",
+                 aux_grad=0.0)
+        c.update(kw)
+        cells[cell_name(**c)] = c
+        return cell_name(**c)
 
     settings = (FEW_SHOT, 1.0)
     tables = {
         "table1": {(m, f): [cell(m, s, f) for s in seeds] for f in settings for m in wam.MODES},
-        "table4": {(m, f, ego): cell(m, fraction=f, no_ego=not ego) for f in settings for m in wam.MODES
-                   for ego in (False, True)},
-        "figure5": {(m, e): cell(m, ego_fraction=e) for m in ("fast", "lawa") for e in (0.1, 0.5, 1.0)},
-        # Table 6's auxiliary losses shape the latent, as in the paper (aux_grad = 1).
-        "table6": {(row, f): cell(m, fraction=f, **kw) for f in settings for row, m, kw in (
-            ("none", "fast", dict(no_ego=True)), ("+LA", "lawa", dict(no_ego=True, aux="none")),
-            ("+LA+EP", "lawa", dict(aux="none")), ("+LA+EP+Flow", "lawa", dict(aux="flow", aux_grad=1.0)),
-            ("+LA+EP+Mask", "lawa", dict(aux="mask", aux_grad=1.0)))},
+        "table4": {(m, f, ego): [cell(m, s, f, no_ego=not ego) for s in ablation_seeds]
+                   for f in settings for m in wam.MODES for ego in (False, True)},
+        "table6": {(row, f): [cell(m, s, f, **kw) for s in ablation_seeds]
+                   for f in settings for row, m, kw in TABLE6_ROWS},
+        "table7": {(m, f): [cell(m, s, f) for s in ablation_seeds] for m in ("fast", "lawa") for f in DATA_SCALE},
+        "figure5": {(m, f, e): [cell(m, s, f, ego_fraction=e) for s in ablation_seeds]
+                    for m in ("fast", "lawa") for f in settings for e in EGO_SCALE},
     }
-    return cells, tables
+    evals = {name: [] for name in cells}
+    for m in wam.MODES:
+        evals[tables["table1"][(m, 1.0)][0]].append("table2")
+    for name in tables["table1"][("lawa", 1.0)]:
+        evals[name].append("table3")
+    for m in ("fast", "lawa"):
+        evals[tables["table1"][(m, 1.0)][0]].append("figure4")
+    return cells, tables, evals
 
 
 def _pretraining_jobs(cells):
-    """The tokenizers and video experts the cells need, each trained once."""
+    """The tokenizers and video experts the cells need, each trained once (by name)."""
     jobs = {}
     for c in cells.values():
         ego = dict(no_ego=c["no_ego"], ego_fraction=c["ego_fraction"])
-        v = train.TrainConfig(stage="video", **ego)
-        jobs[train.video_name(v)] = dict(stage="video", **ego)
+        jobs[train.video_name(train.TrainConfig(stage="video", **ego))] = dict(stage="video", **ego)
         if c["mode"] == "lawa":
             aux = dict(aux=c["aux"], aux_grad=c["aux_grad"])
             jobs[train.tokenizer_name(train.make_config(stage="tokenizer", **aux, **ego))] = dict(
@@ -93,65 +137,59 @@ def _pretraining_jobs(cells):
     return jobs
 
 
+# Rough seconds per job on the AVX-512 EPYC (v4 defaults), for the ETA only.
+TRAIN_S = {"tokenizer": 270, "video": 175, "fast": 1100, "joint": 1150, "lawa": 1370}
+EPISODE_S, ORACLE_EPISODE_S = 1.5, 4.0
+
+
 def study(out, budget_name="default", data="data", only=None):
-    """Train and evaluate every cell (or the cells named in `only`), then latency,
-    interventions and perturbations on the full-data cells among them; write
-    <out>/study.json, study.md and plots. Finished work is skipped on a rerun."""
+    """Train and evaluate every cell (or those named in `only`) and the latency table,
+    then write the report. Finished jobs are skipped, so a rerun resumes."""
     b = STUDY_BUDGETS[budget_name]
-    cells, tables = study_plan(b["seeds"])
+    cells, tables, evals = study_plan(b["seeds"], b["ablation_seeds"])
     if only:
         unknown = sorted(set(only) - set(cells))
         if unknown:
-            raise ValueError(f"unknown study cell(s) {', '.join(unknown)}; the plan's: {', '.join(cells)}")
+            raise ValueError(f"unknown study cell(s) {', '.join(unknown)}; `--list` names the plan's")
         cells = {n: c for n, c in cells.items() if n in only}
     runs, cell_dir = os.path.join(out, "runs"), os.path.join(out, "cells")
     os.makedirs(cell_dir, exist_ok=True)
     common = {"preset": b["preset"], "runs": runs, "data": data}
-    # (name, estimated seconds, function) for every job; estimates only drive the ETA.
-    jobs = []
-    for name, j in _pretraining_jobs(cells).items():
-        # measured steps/s (the faster machine, benchmark version 3): tokenizer 3.1, video 4.6
-        steps = b[j["stage"] + "_steps"]
-        jobs.append((f"pretrain {name}", steps / 3.1 if j["stage"] == "tokenizer" else steps / 4.6,
-                     lambda name=name, j=j, steps=steps: _pretrain(name, {**common, **j, "steps": steps})))
-    for name, c in cells.items():
-        # measured (the faster machine, benchmark version 3, 2 actions executed per
-        # chunk): policy steps/s per mode, loading (latent targets for lawa), about 1.8 s
-        # per evaluated episode, 0.2 s per heading seed
-        est = b["policy_steps"] / {"fast": 3.4, "joint": 3.5, "lawa": 2.7}[c["mode"]]
-        est += (25 if c["mode"] == "lawa" else 10) + len(b["tasks"]) * (1.8 * b["episodes"] + 0.2 * b["heading_episodes"])
-        jobs.append((f"cell {name}", est, lambda name=name, c=c: _study_cell(name, c, b, common, cell_dir)))
-    # Latency does not depend on the weights: random-init models at the default config
-    # (no <runs>/<mode>/ckpt.pt exists under the study's runs, which are named by cell).
-    jobs.append(("latency", 20, lambda: _study_extra(
-        out, "latency", lambda: evaluate.latency(evaluate.latency_models(runs)[0], b["latency_chunks"]))))
-    # Tables 2 and 3 run on the full-data cells present: seed 0 of each mode, every LAWA seed.
-    full = {m: name for m in wam.MODES if (name := tables["table1"][(m, 1.0)][0]) in cells}
-    lawa_full = [n for n in tables["table1"][("lawa", 1.0)] if n in cells]
-    for kind in ("gaussian", "shuffle") if lawa_full else ():
-        jobs.append((f"latent {kind}", 2.2 * len(b["tasks"]) * b["episodes"] * len(lawa_full),  # 2.2 s per episode (LAWA's unperturbed rate)
-                     lambda kind=kind: _study_extra(out, f"intervention_{kind}", lambda: _study_intervention(
-                         lawa_full, kind, b, out))))
-    # 2.5 s per perturbed episode (the modes' unperturbed 1.8 s on average, raised: perturbed episodes fail, so run longer)
-    if full:
-        jobs.append(("perturbations", 2.5 * len(full) * len(xarm_env.PERTURBATIONS) * len(b["tasks"]) * b["perturb_episodes"],
-                     lambda: _study_extra(out, "perturb", lambda: _study_perturb(full, b, runs))))
-    remaining = sum(e for _, e, _ in jobs)
-    # Seconds spent per job, summed over every run of the command (a resumed job adds
-    # its new time), so the study's total cost is known however often it was interrupted.
+    n_task = len(b["tasks"])
+    todo = {n: c for n, c in cells.items() if not os.path.exists(os.path.join(cell_dir, n + ".json"))}
+    jobs = []  # (name, estimated seconds, function)
+    scale = lambda stage: train.DEFAULT_STEPS[b["preset"]][stage] / train.DEFAULT_STEPS["default"][stage]
+    for name, j in _pretraining_jobs(todo).items():
+        jobs.append((f"pretrain {name}", TRAIN_S[j["stage"]] * scale(j["stage"]),
+                     lambda j=j: _pretrain({**common, **j})))
+    for name, c in todo.items():
+        path, run = os.path.join(cell_dir, name + ".json"), os.path.join(runs, name)
+        est = n_task * b["episodes"] * EPISODE_S
+        est += n_task * b["episodes"] * (2 * EPISODE_S + ORACLE_EPISODE_S) * ("table3" in evals[name])
+        est += n_task * b["perturb_episodes"] * len(xarm_env.PERTURBATIONS) * len(b["severities"]) * EPISODE_S * (
+            "table2" in evals[name])
+        jobs.append((f"train {name}", TRAIN_S[c["mode"]] * scale("policy"),
+                     lambda c=c, run=run: _train({**common, **c, "stage": "policy", "out": run})))
+        jobs.append((f"eval {name}", est, lambda name=name, c=c, run=run, path=path: _evaluate_cell(
+            name, c, evals[name], b, run, path)))
+    latency_path = os.path.join(cell_dir, "table5_latency.json")
+    if not os.path.exists(latency_path):
+        jobs.append(("eval latency", 60, lambda: files.write_json(latency_path, _latency(b))))
+    # Seconds per job, summed over every run of the command (a resumed job adds its new
+    # time), so the study's cost is known however often it was interrupted.
     timing_path = os.path.join(out, "timing.json")
     timing = files.read_json(timing_path) if os.path.exists(timing_path) else {}
-    ran_est, ran_s, t0 = 0.0, 0.0, time.time()
-    print(f"study ({budget_name}): {len(cells)} policies, {len(jobs)} jobs, estimated "
-          f"{remaining / 3600:.1f} h on 2 cores; results in {out}/", file=sys.stderr)
+    remaining, ran_est, ran_s, t0 = sum(e for _, e, _ in jobs), 0.0, 0.0, time.time()
+    print(f"study ({budget_name}): {len(cells)} cells, {len(jobs)} jobs to run, estimated {remaining / 3600:.1f} h "
+          f"on 2 cores; results in {out}/", file=sys.stderr)
     for i, (name, est, fn) in enumerate(jobs):
         t = time.time()
         try:
             interrupted = fn() == "interrupted"
-        except KeyboardInterrupt:  # during an evaluation: that job's results are not written
+        except KeyboardInterrupt:  # during an evaluation: that cell's file is not written
             interrupted = True
         dt, remaining = time.time() - t, remaining - est
-        if dt > 1:  # jobs found finished on a rerun take no time and say nothing about speed
+        if dt > 1:  # jobs found finished take no time and say nothing about speed
             timing[name] = round(timing.get(name, 0.0) + dt, 1)
             files.write_json(timing_path, timing)
             ran_est, ran_s = ran_est + est, ran_s + dt
@@ -161,19 +199,20 @@ def study(out, budget_name="default", data="data", only=None):
         eta = remaining * (ran_s / ran_est if ran_est else 1.0)
         print(f"[study {i + 1}/{len(jobs)}] {name}: {dt:.0f} s; elapsed {(time.time() - t0) / 60:.1f} min, "
               f"ETA {eta / 60:.1f} min", file=sys.stderr)
-    results = study_results(out, cells, tables, b)
-    return 0 if results else 1
+    report(out, budget_name)
+    return 0
 
 
-def _pretrain(name, fields):
-    path = os.path.join(fields["runs"], name, "ckpt.pt")
+def _pretrain(fields):
+    cfg = train.make_config(**fields)
+    path = os.path.join(train.run_dir(cfg), "ckpt.pt")
     if not (os.path.exists(path) and files.load_checkpoint(path).get("done")):
         return _train(fields)
 
 
 def _train(fields):
-    """Run one training stage from TrainConfig fields; "interrupted" on SIGINT/SIGTERM
-    (the stage has checkpointed, so rerunning the study resumes it)."""
+    """One training stage from TrainConfig fields (steps 0: the stage's default);
+    "interrupted" on SIGINT/SIGTERM (the stage has checkpointed: a rerun resumes it)."""
     cfg = train.make_config(**fields)
     try:
         train.STAGES[cfg.stage](cfg)
@@ -182,210 +221,369 @@ def _train(fields):
             return "interrupted"
 
 
-def _study_cell(name, c, b, common, cell_dir):
-    path = os.path.join(cell_dir, name + ".json")
-    if os.path.exists(path):
+def outcomes(records, seed0, episodes):
+    """Per-episode successes as {task: [0/1 for seeds seed0, seed0 + 1, ...]}."""
+    by = {(r["task"], r["seed"]): int(r["success"]) for r in records}
+    tasks = list(dict.fromkeys(r["task"] for r in records))
+    return {t: [by[(t, seed0 + i)] for i in range(episodes)] for t in tasks}
+
+
+def _commit():
+    try:
+        return subprocess.run(["git", "describe", "--always", "--dirty"], capture_output=True, text=True, check=True,
+                              cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__)))).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def _evaluate_cell(name, c, cell_evals, b, run, path):
+    """Every table's rollouts of one trained cell, on the same test seeds, into one file."""
+    model = evaluate.policy_from(os.path.join(run, "ckpt.pt"))
+    seed0, tasks, mode = xarm_env.SPLIT_SEEDS[b["split"]], b["tasks"], c["mode"]
+    ev = dict(num_envs=b["num_envs"], workers=b["workers"])
+    res = {"cell": c, "split": b["split"], "seed0": seed0, "benchmark_version": xarm_env.BENCHMARK_VERSION,
+           "commit": _commit(), "checkpoint_sha256": model.source["sha256"], "episodes": b["episodes"]}
+    recs = evaluate.evaluate_success({mode: model}, tasks, b["episodes"], seed0, desc=name, **ev)
+    res["success"] = outcomes(recs, seed0, b["episodes"])
+    if "table3" in cell_evals:
+        recs, _ = evaluate.intervention_rows(model, tasks, b["episodes"], seed0, TABLE3_ROWS, **ev)
+        res["table3"] = {row: outcomes([r for r in recs if r["intervention"] == row], seed0, b["episodes"])
+                         for row in TABLE3_ROWS}
+    if "table2" in cell_evals:
+        res["table2"], res["perturb_episodes"] = {}, b["perturb_episodes"]
+        for sev in b["severities"]:
+            recs, _ = evaluate.perturbation_rows({mode: model}, tasks, b["perturb_episodes"], seed0,
+                                                 xarm_env.PERTURBATIONS, sev, **ev)
+            res["table2"][f"{sev:g}"] = {x: outcomes([r for r in recs if r["perturbation"] == x], seed0,
+                                                     b["perturb_episodes"]) for x in xarm_env.PERTURBATIONS}
+    if "figure4" in cell_evals:  # this cell's row of the figure, stacked with the other mode's in the report
+        res["figure4"] = name + ".attention.png"
+        files.save_image(os.path.join(os.path.dirname(path), res["figure4"]),
+                         evaluate.attention_row(model, tasks, seed0))
+    files.write_json(path, res)
+
+
+def _latency(b):
+    """Table 5 at random init (latency does not depend on the weights), at batch 1 and the
+    evaluation's batch."""
+    models = evaluate.latency_models(None)[0]
+    return {f"b{n}": evaluate.latency(models, b["latency_chunks"], n) for n in b["latency_batches"]}
+
+
+# ----------------------------------------------------------------------------
+# The report: tables, paired claims, plots
+# ----------------------------------------------------------------------------
+def episodes(cell, path):
+    """One cell's outcomes along `path` (("success",), ("table3", "gaussian"), ("table2",
+    "1", "camera"), or ("table2", "1") for all perturbations pooled) as {(.., task, i): 0/1}."""
+    node = cell
+    for p in path:
+        node = node[p]
+    out = {}
+
+    def walk(node, prefix):
+        if isinstance(node, list):
+            out.update({prefix + (i,): v for i, v in enumerate(node)})
+        else:
+            for k, v in node.items():
+                walk(v, prefix + (k,))
+    walk(node, ())
+    return out
+
+
+def bootstrap_mean(d, strata, n_boot=10_000, seed=0):
+    """Bootstrap replicates of d's mean, d resampled within each stratum (every task keeps its weight)."""
+    rng, total = np.random.default_rng(seed), np.zeros(n_boot)
+    for s in dict.fromkeys(strata):
+        x = d[np.asarray(strata) == s]
+        total += x[rng.integers(len(x), size=(n_boot, len(x)))].sum(1)
+    return total / len(d)
+
+
+def paired_contrast(loaded, terms, seeds):
+    """A claim's contrast sum_k w_k * success_k (points), each term (w, group, path) a cell
+    group (one cell per training seed) read along `path`, paired on the same episodes.
+    Per seed: the value and a paired-bootstrap interval over episodes; over two or more
+    seeds: the seed-level t-interval. None until every term's cell of some seed exists."""
+    per_seed, cis = [], []
+    for s in range(seeds):
+        cols = []
+        for w, group, path in terms:
+            cell = loaded.get(group[s]) if s < len(group) else None
+            if cell is None:
+                break
+            try:
+                cols.append((w, episodes(cell, path)))
+            except KeyError:  # the cell was not evaluated on this table
+                break
+        if len(cols) < len(terms):
+            continue
+        keys = list(cols[0][1])
+        if any(set(c) != set(keys) for _, c in cols):
+            raise ValueError(f"a claim's cells are not on the same episodes: {[g[s] for _, g, _ in terms]}")
+        d = 100.0 * np.array([sum(w * c[k] for w, c in cols) for k in keys], float)
+        per_seed.append(float(d.mean()))
+        cis.append([float(x) for x in np.percentile(bootstrap_mean(d, [k[-2] for k in keys]), [2.5, 97.5])])
+    if not per_seed:
         return None
-    run = os.path.join(common["runs"], name)
-    if _train({**common, **c, "stage": "policy", "steps": b["policy_steps"], "out": run}) == "interrupted":
-        return "interrupted"
-    model, _ = train.load_policy(os.path.join(run, "ckpt.pt"))
-    recs = evaluate.evaluate_success({c["mode"]: model}, b["tasks"], b["episodes"], xarm_env.EVAL_SEED_OFFSET, desc=name,
-                                     workers=b["workers"])
-    # The held-out heading: a continuous measure of whether the policy finds its first
-    # target, informative where success is 0.
-    heading, blind = {}, {}
-    seeds = range(xarm_env.EVAL_SEED_OFFSET, xarm_env.EVAL_SEED_OFFSET + b["heading_episodes"])
-    for task in b["tasks"]:
-        pol, blind[task] = heading_agreement({c["mode"]: model}, task, seeds)
-        heading[task] = pol[c["mode"]]
-    files.write_json(path, {"cell": c, "records": recs, "success": evaluate.aggregate(recs)[c["mode"]],
-                            "heading": heading, "heading_blind": blind})
+    if len(per_seed) == 1:
+        return {"mean": per_seed[0], "ci95": cis[0], "per_seed": per_seed, "interval": "episodes (one seed)"}
+    return {**stats.seed_interval(per_seed), "interval": f"training seeds ({len(per_seed)})"}
 
 
-def _study_extra(out, name, fn):
-    path = os.path.join(out, "cells", name + ".json")
-    if not os.path.exists(path):
-        files.write_json(path, fn())
+def word(ci):
+    """The paper's ordering (contrast > 0) reproduced, not reproduced, or unsettled."""
+    return "reproduced" if ci[0] > 0 else "not reproduced" if ci[1] < 0 else "unsettled"
 
 
-def _study_intervention(names, kind, b, out):
-    """Table 3 on the full-data LAWA seeds. The unperturbed success is the cell's own
-    (the same policy, seeds and policy noise), so only the intervention is rolled out."""
-    res = {"unperturbed": [], kind: []}
-    for name in names:
-        cell = files.read_json(os.path.join(out, "cells", name + ".json"))
-        res["unperturbed"].append(cell["success"]["average"]["pc_success"])
-        model, _ = train.load_policy(os.path.join(out, "runs", name, "ckpt.pt"))
-        _, summary = evaluate.intervention_rows(model, b["tasks"], b["episodes"], xarm_env.EVAL_SEED_OFFSET, [kind],
-                                                workers=b["workers"])
-        res[kind].append(summary[kind])
-    return res
-
-
-def _study_perturb(full, b, runs):
-    models = {m: train.load_policy(os.path.join(runs, name, "ckpt.pt"))[0] for m, name in full.items()}
-    _, summary = evaluate.perturbation_rows(models, b["tasks"], b["perturb_episodes"], xarm_env.EVAL_SEED_OFFSET,
-                                            xarm_env.PERTURBATIONS, workers=b["workers"])
-    return {m: {x: v for x, v in per.items() if x != "total"} for m, per in summary.items()}
-
-
-def _mean_std(values):
-    return (float(np.mean(values)), float(np.std(values)) if len(values) > 1 else 0.0)
-
-
-def study_results(out, cells, tables, b):
-    """Tables (mean ± std over seeds, the paper beside), plots and study.json."""
-    sr, per_task, heading, blind = {}, {}, {}, {}
-    for name in cells:
-        path = os.path.join(out, "cells", name + ".json")
-        if os.path.exists(path):
-            cell = files.read_json(path)
-            sr[name] = cell["success"]["average"]["pc_success"]
-            per_task[name] = {t: cell["success"][t]["pc_success"] for t in b["tasks"]}
-            heading[name], blind = cell["heading"], cell["heading_blind"]  # blind: the same seeds in every cell
-    extra = {}
-    for name in ("latency", "intervention_gaussian", "intervention_shuffle", "perturb"):
-        path = os.path.join(out, "cells", name + ".json")
-        extra[name] = files.read_json(path) if os.path.exists(path) else None
-    fmt = lambda v: f"{v[0]:.1f} ± {v[1]:.1f}" if isinstance(v, tuple) else ("—" if v is None else f"{v:.1f}")
-    get = sr.get
-    # A cell's held-out heading averaged over the tasks (None before the cell has run).
-    hmean = lambda name: float(np.mean(list(heading[name].values()))) if name in heading else None
-    hfmt = lambda v: "—" if v is None else f"{v:.2f}"
-    blind_note = f" (`blind`: {np.mean(list(blind.values())):.2f})" if blind else ""
-    n_ep = len(b["tasks"]) * b["episodes"]
-    md = [f"# LAWA at CPU scale: the study\n\nBudget `{json.dumps(b)}`. "
-          f"Success (%) over {len(b['tasks'])} tasks x {b['episodes']} held-out episodes = {n_ep} episodes "
-          f"per policy; RoboCasa numbers from the paper beside them.\n"]
-    t1 = {}
-    md.append("## Table 1: paradigms, few-shot (10% of demos) and full\n\n| mode | few-shot | paper | full | paper |"
-              "\n|---|---|---|---|---|")
-    for m in wam.MODES:
-        row = []
-        for f in (FEW_SHOT, 1.0):
-            vals = [sr[n] for n in tables["table1"][(m, f)] if n in sr]
-            t1[(m, f)] = _mean_std(vals) if vals else None
-            row += [fmt(t1[(m, f)]), fmt(PAPER["table1"][(m, f)])]
-        md.append(f"| {m} | " + " | ".join(row) + " |")
-    md.append(f"\nmean ± std over seeds {list(b['seeds'])}.\n")
-    tasks = list(b["tasks"])
-    md.append("### Table 1 per task: success (%) and held-out heading\n\nThe heading is the cosine between the "
-              "first chunk's horizontal direction and the expert's, on "
-              f"{b['heading_episodes']} held-out seeds per task (`--heading`); `blind` is one heading for every "
-              "scene.\n\n| mode | demos | " + " | ".join(f"{t} SR" for t in tasks) + " | "
-              + " | ".join(f"{t} heading" for t in tasks) + " |\n|---|---|" + "---|" * 2 * len(tasks))
-    t1_tasks = {}
-    for m in wam.MODES:
-        for f in (FEW_SHOT, 1.0):
-            names = [n for n in tables["table1"][(m, f)] if n in sr]
-            if not names:
-                continue
-            t1_tasks[f"{m}@{f:g}"] = {t: {"success": _mean_std([per_task[n][t] for n in names]),
-                                          "heading": _mean_std([heading[n][t] for n in names])} for t in tasks}
-            row = t1_tasks[f"{m}@{f:g}"]
-            md.append(f"| {m} | {100 * f:g}% | " + " | ".join(fmt(row[t]["success"]) for t in tasks) + " | "
-                      + " | ".join(f"{row[t]['heading'][0]:.2f} ± {row[t]['heading'][1]:.2f}" for t in tasks) + " |")
-    if blind:
-        md.append("| blind | | " + " | ".join("" for _ in tasks) + " | "
-                  + " | ".join(f"{blind[t]:.2f}" for t in tasks) + " |")
-    md.append("")
-    md.append("## Table 4: egocentric pre-training (paper in brackets)\n\n"
-              "| mode | few-shot w/o ego | w/ ego | full w/o ego | w/ ego |\n|---|---|---|---|---|")
-    for m in wam.MODES:
-        paper = lambda f, e: PAPER["table1" if e else "table4_noego"][(m, f)]
-        md.append(f"| {m} | " + " | ".join(f"{fmt(get(tables['table4'][(m, f, e)]))} ({paper(f, e)})"
-                                         for f in (FEW_SHOT, 1.0) for e in (False, True)) + " |")
-    md.append(f"\nHeld-out heading, mean over tasks{blind_note}:\n\n| mode | few-shot w/o ego | w/ ego | full w/o ego | w/ ego |"
-              "\n|---|---|---|---|---|")
-    for m in wam.MODES:
-        md.append(f"| {m} | " + " | ".join(hfmt(hmean(tables['table4'][(m, f, e)]))
-                                         for f in (FEW_SHOT, 1.0) for e in (False, True)) + " |")
-    md.append("\nseed 0.\n")
-    md.append("## Figure 5: fraction of egocentric video (full data)\n\n| mode | 10% | 50% | 100% | "
-              "heading 10% | 50% | 100% |\n|---|---|---|---|---|---|---|")
-    for m in ("fast", "lawa"):
-        md.append(f"| {m} | " + " | ".join(fmt(get(tables['figure5'][(m, e)])) for e in (0.1, 0.5, 1.0)) + " | "
-                  + " | ".join(hfmt(hmean(tables['figure5'][(m, e)])) for e in (0.1, 0.5, 1.0)) + " |")
-    md.append(f"\nseed 0; heading: held-out, mean over tasks{blind_note}; paper: lawa 77.2 -> 80.8 (full), fast +1.0.\n")
-    md.append("## Table 6: components\n\n| LA | EP | AL | few-shot | paper | full | paper | heading few-shot | full |\n"
-              "|---|---|---|---|---|---|---|---|---|")
-    for row, marks in (("none", ("", "", "")), ("+LA", ("x", "", "")), ("+LA+EP", ("x", "x", "")),
-                       ("+LA+EP+Flow", ("x", "x", "Flow")), ("+LA+EP+Mask", ("x", "x", "Mask"))):
-        p = PAPER["table6"][row]
-        md.append("| " + " | ".join(marks) + f" | {fmt(get(tables['table6'][(row, FEW_SHOT)]))} | {p[0]} | "
-                  f"{fmt(get(tables['table6'][(row, 1.0)]))} | {p[1]} | "
-                  f"{hfmt(hmean(tables['table6'][(row, FEW_SHOT)]))} | {hfmt(hmean(tables['table6'][(row, 1.0)]))} |")
-    md.append(f"\nseed 0; heading: held-out, mean over tasks{blind_note}.\n")
-    if extra["latency"]:
-        lat = extra["latency"]
-        md.append("## Table 5: latency per action chunk (this CPU, batch 1)\n\n| mode | ms | GFLOP | paper (A800, ms) |"
-                  "\n|---|---|---|---|")
+def claims(tables):
+    """Every ordering the paper claims, as (table, claim, terms, the paper's contrast)."""
+    t1, t4, t6, t7, f5 = (tables[k] for k in ("table1", "table4", "table6", "table7", "figure5"))
+    S, out = ("success",), []
+    for f, label in ((FEW_SHOT, "few-shot"), (1.0, "full")):
+        for a, b in (("lawa", "fast"), ("lawa", "joint"), ("joint", "fast")):
+            out.append(("Table 1", f"{a} > {b}, {label}", [(1, t1[(a, f)], S), (-1, t1[(b, f)], S)],
+                        PAPER["table1"][(a, f)] - PAPER["table1"][(b, f)]))
+    for a, b in (("lawa", "fast"), ("lawa", "joint")):
+        out.append(("Table 2", f"{a} > {b}, all perturbations, severity 1",
+                    [(1, t1[(a, 1.0)][:1], ("table2", "1")), (-1, t1[(b, 1.0)][:1], ("table2", "1"))],
+                    PAPER["table2"][a]["total"] - PAPER["table2"][b]["total"]))
+    for row in ("gaussian", "shuffle"):
+        out.append(("Table 3", f"unperturbed > {row}", [(1, t1[("lawa", 1.0)], S),
+                                                        (-1, t1[("lawa", 1.0)], ("table3", row))],
+                    PAPER["table3"]["unperturbed"] - PAPER["table3"][row]))
+    for f, label in ((FEW_SHOT, "few-shot"), (1.0, "full")):
         for m in wam.MODES:
-            md.append(f"| {m} | {lat[m + '_ms']:.1f} | {lat[m + '_gflop']:.3f} | {PAPER['latency_ms'][m]} |")
-        md.append(f"\nLAWA/Joint {lat['lawa_ms'] / lat['joint_ms']:.2f} in time, "
-                  f"{lat['lawa_gflop'] / lat['joint_gflop']:.2f} in compute (paper 0.57).\n")
-    for kind in ("gaussian", "shuffle"):
-        r = extra[f"intervention_{kind}"]
-        if r:
-            md.append(f"## Table 3: latent intervention, {kind}\n\n| input | SR (%) |\n|---|---|\n"
-                      f"| unperturbed | {fmt(_mean_std(r['unperturbed']))} |\n| {kind} | {fmt(_mean_std(r[kind]))} |\n")
-    if extra["perturb"]:
-        px = list(xarm_env.PERTURBATIONS)
-        md.append("## Table 2: zero-shot perturbations (full data, seed 0)\n\n| mode | " + " | ".join(px)
-                  + " |\n|---|" + "---|" * len(px))
-        for m, per in extra["perturb"].items():
-            md.append(f"| {m} | " + " | ".join(f"{per[x]:.1f}" for x in px) + " |")
-        md.append(f"\n{b['perturb_episodes']} episodes per task, mode and perturbation.\n")
+            out.append(("Table 4", f"ego helps {m}, {label}", [(1, t4[(m, f, True)], S), (-1, t4[(m, f, False)], S)],
+                        PAPER["table1"][(m, f)] - PAPER["table4_noego"][(m, f)]))
+        gain = lambda m: PAPER["table1"][(m, f)] - PAPER["table4_noego"][(m, f)]
+        out.append(("Table 4", f"ego helps lawa more than fast, {label}",
+                    [(1, t4[("lawa", f, True)], S), (-1, t4[("lawa", f, False)], S),
+                     (-1, t4[("fast", f, True)], S), (1, t4[("fast", f, False)], S)], gain("lawa") - gain("fast")))
+        col = 0 if f == FEW_SHOT else 1
+        for a, b in (("+LA", "none"), ("+LA+EP", "+LA"), ("+LA+EP+Mask", "+LA+EP"), ("+LA+EP+Mask", "+LA+EP+Flow")):
+            out.append(("Table 6", f"{a} > {b}, {label}", [(1, t6[(a, f)], S), (-1, t6[(b, f)], S)],
+                        PAPER["table6"][a][col] - PAPER["table6"][b][col]))
+        out.append(("Figure 5", f"lawa, 100% > 10% of the ego clips, {label}",
+                    [(1, f5[("lawa", f, 1.0)], S), (-1, f5[("lawa", f, 0.1)], S)],
+                    PAPER["figure5"][("lawa", 1.0)] - PAPER["figure5"][("lawa", 0.1)] if f == 1.0 else None))
+    for f in DATA_SCALE:
+        out.append(("Table 7", f"lawa > fast, {100 * f:g}% of the demos",
+                    [(1, t7[("lawa", f)], S), (-1, t7[("fast", f)], S)],
+                    PAPER["table7"][("lawa", f)] - PAPER["table7"][("fast", f)]))
+    return out
+
+
+def _fmt(v):
+    """A group's success: the mean [seed-level interval] (per-seed values), or one seed's value."""
+    if v is None:
+        return "—"
+    if len(v["per_seed"]) == 1:
+        return f"{v['mean']:.1f}"
+    return (f"{v['mean']:.1f} [{v['ci95'][0]:.1f}, {v['ci95'][1]:.1f}] ("
+            + " / ".join(f"{x:.1f}" for x in v["per_seed"]) + ")")
+
+
+def report(out, budget_name="default"):
+    """study.md, study.json and study.png from the cells in <out>/cells (any subset of the plan)."""
+    b = STUDY_BUDGETS[budget_name]
+    cells, tables, _ = study_plan(b["seeds"], b["ablation_seeds"])
+    cell_dir = os.path.join(out, "cells")
+    loaded = {n: files.read_json(os.path.join(cell_dir, n + ".json")) for n in cells
+              if os.path.exists(os.path.join(cell_dir, n + ".json"))}
+    versions = {c["benchmark_version"] for c in loaded.values()}
+    if len(versions) > 1:
+        raise ValueError(f"the cells in {cell_dir} come from benchmark versions {sorted(versions)}; "
+                         f"delete the old ones")
+    tasks = list(b["tasks"])
+
+    def rate(name, path=("success",), task=None):
+        e = episodes(loaded[name], path)
+        vals = [v for k, v in e.items() if task is None or k[-2] == task]
+        return 100.0 * float(np.mean(vals))
+
+    def group(names, path=("success",), task=None):
+        vals = [rate(n, path, task) for n in names if n in loaded and _has(loaded[n], path)]
+        if not vals:
+            return None
+        return {"mean": float(np.mean(vals)), "per_seed": vals,
+                "ci95": stats.seed_interval(vals)["ci95"] if len(vals) > 1 else None}
+
+    md = [f"# The study (benchmark v{next(iter(versions), xarm_env.BENCHMARK_VERSION)}, {b['split']} seeds)\n",
+          f"Made by `python experiments/study.py{'' if budget_name == 'default' else ' --budget ' + budget_name}` "
+          f"from {len(loaded)} of the plan's {len(cells)} cells, at commit(s) "
+          f"{', '.join(sorted({c['commit'] for c in loaded.values()})) or '—'}. Budget: the README's defaults "
+          f"(`{b['preset']}` preset), {b['episodes']} {b['split']} episodes per task from seed "
+          f"{xarm_env.SPLIT_SEEDS[b['split']]:,}. Success in %; a group of training seeds is shown as its mean "
+          f"[95% t-interval over seeds] (per-seed values); '—': not run yet.\n"]
+    res = {"budget": b, "cells_done": sorted(loaded), "groups": {}, "claims": []}
+
+    def section(title, header, rows, note=""):
+        md.append(f"## {title}\n\n| " + " | ".join(header) + " |\n|" + "---|" * len(header))
+        md.extend("| " + " | ".join(r) + " |" for r in rows)
+        md.append(("\n" + note if note else "") + "\n")
+
+    rows = []
+    for m in wam.MODES:
+        for f in (FEW_SHOT, 1.0):
+            g = tables["table1"][(m, f)]
+            res["groups"][f"table1/{m}@{f:g}"] = group(g)
+            rows.append([m, f"{100 * f:g}%"] + [_fmt(group(g, task=t)) for t in tasks]
+                        + [_fmt(group(g)), f"{PAPER['table1'][(m, f)]}"])
+    section("Table 1: success, few-shot (10% of the demos) and full", ["mode", "demos"] + tasks + ["average", "paper"],
+            rows)
+    px = list(xarm_env.PERTURBATIONS)
+    for sev in b["severities"]:
+        rows = []
+        for m in wam.MODES:
+            first = tables["table1"][(m, 1.0)][:1]
+            vals = [group(first, ("table2", f"{sev:g}", x)) for x in px] + [group(first, ("table2", f"{sev:g}"))]
+            res["groups"][f"table2/{m}@{sev:g}"] = vals[-1]
+            rows.append([m] + [_fmt(v) for v in vals]
+                        + ([" / ".join(f"{PAPER['table2'][m][x]}" for x in px + ["total"])] if sev == 1 else []))
+        section(f"Table 2: zero-shot robustness, severity {sev:g} (full data, training seed {b['seeds'][0]})",
+                ["mode"] + px + ["total"] + (["paper (LIBERO-Plus)"] if sev == 1 else []), rows,
+                f"{b['perturb_episodes']} episodes per task, mode and perturbation.")
+    lawa = tables["table1"][("lawa", 1.0)]
+    rows = [["unperturbed", _fmt(group(lawa)), f"{PAPER['table3']['unperturbed']}"]]
+    rows += [[row, _fmt(group(lawa, ("table3", row))), f"{PAPER['table3'].get(row, '')}"] for row in TABLE3_ROWS]
+    section("Table 3: LAWA's latent state perturbed, or the expert's true future latents (oracle)",
+            ["latent input", "LAWA", "paper"], rows)
+    t4 = tables["table4"]
+    rows = [[m, f"{100 * f:g}%", _fmt(group(t4[(m, f, False)])), _fmt(group(t4[(m, f, True)])),
+             f"{PAPER['table4_noego'][(m, f)]} / {PAPER['table1'][(m, f)]}"] for m in wam.MODES for f in (FEW_SHOT, 1.0)]
+    section("Table 4: egocentric pre-training", ["mode", "demos", "without ego", "with ego", "paper (without / with)"],
+            rows)
+    lat_path = os.path.join(cell_dir, "table5_latency.json")
+    if os.path.exists(lat_path):
+        lat = files.read_json(lat_path)
+        res["table5"] = lat
+        rows = [[k] + [f"{r[m + '_ms']:.1f}" for m in wam.MODES] + [f"{r['lawa_ms'] / r['joint_ms']:.3f}",
+                                                                    f"{r['lawa_ms'] / r['fast_ms']:.3f}"]
+                for k, r in lat.items()]
+        r = lat["b1"]
+        rows.append(["GFLOP per chunk, batch 1"] + [f"{r[m + '_gflop']:.3f}" for m in wam.MODES]
+                    + [f"{r['lawa_gflop'] / r['joint_gflop']:.3f}", f"{r['lawa_gflop'] / r['fast_gflop']:.3f}"])
+        p = PAPER["table5_ms"]
+        rows.append(["paper (A800, ms)"] + [f"{p[m]}" for m in wam.MODES]
+                    + [f"{p['lawa'] / p['joint']:.3f}", f"{p['lawa'] / p['fast']:.3f}"])
+        section("Table 5: latency per action chunk (this CPU)",
+                ["batch", "fast ms", "joint ms", "lawa ms", "LAWA/Joint", "LAWA/Fast"], rows)
+    rows = []
+    for row, _, _ in TABLE6_ROWS:
+        rows.append([row] + [_fmt(group(tables["table6"][(row, f)])) for f in (FEW_SHOT, 1.0)]
+                    + [" / ".join(f"{v}" for v in PAPER["table6"][row])])
+    section("Table 6: components (LA latent action, EP ego pre-training, auxiliary loss)",
+            ["row", "few-shot", "full", "paper (few-shot / full)"], rows)
+    rows = []
+    for m in ("fast", "lawa"):
+        for f in DATA_SCALE:
+            g = tables["table7"][(m, f)]
+            rows.append([m, f"{100 * f:g}%"] + [_fmt(group(g, task=t)) for t in tasks] + [_fmt(group(g)),
+                                                                                          f"{PAPER['table7'][(m, f)]}"])
+    section("Table 7: shares of the demos (the paper's real-robot table: Gear, Battery, Block, Laboratory)",
+            ["mode", "demos"] + tasks + ["average", "paper (average)"], rows,
+            "`tower` (two transfers in a fixed order) stands for Block and Laboratory, `insert` for Gear and Battery.")
+    rows = [[m, f"{100 * f:g}%"] + [_fmt(group(tables["figure5"][(m, f, e)])) for e in EGO_SCALE]
+            for m in ("fast", "lawa") for f in (FEW_SHOT, 1.0)]
+    section("Figure 5: shares of the egocentric clips", ["mode", "demos"] + [f"{100 * e:g}% ego" for e in EGO_SCALE],
+            rows, "The paper: LAWA 77.2 -> 80.8 from 10% to 100% (full data).")
+    tiles = [loaded[tables["table1"][(m, 1.0)][0]].get("figure4") for m in ("fast", "lawa")
+             if tables["table1"][(m, 1.0)][0] in loaded]
+    tiles = [t for t in tiles if t]
+    if len(tiles) == 2:
+        import cv2
+        rows_img = [cv2.imread(os.path.join(cell_dir, t))[..., ::-1] for t in tiles]
+        evaluate.write_attention(rows_img, os.path.join(out, "figure4_attention.png"))
+        md.append("## Figure 4: attention of the action tokens over the base camera\n\n![Fast-WAM (top) and LAWA "
+                  "(bottom) on the same expert-driven states](figure4_attention.png)\n")
+    rows = []
+    for table, claim, terms, paper in claims(tables):
+        c = paired_contrast(loaded, terms, len(b["seeds"]))
+        res["claims"].append({"table": table, "claim": claim, "paper": paper, **(c or {})})
+        if c is None:
+            rows.append([table, claim, "—", "", "" if paper is None else f"{paper:+.1f}", "not run yet"])
+        else:
+            rows.append([table, claim, f"{c['mean']:+.1f} [{c['ci95'][0]:+.1f}, {c['ci95'][1]:+.1f}]",
+                         c["interval"], "" if paper is None else f"{paper:+.1f}", word(c["ci95"])])
+    section("The paper's orderings, paired on the same episodes", ["table", "claim", "ours (points)", "interval over",
+                                                                    "paper", "verdict"], rows,
+            "A claim is its contrast in points of success (A - B; Table 4's 'more than': a difference of the two "
+            "differences), on the same test episodes: over two or more training seeds a 95% t-interval of the "
+            "per-seed contrasts, for one seed a 95% paired bootstrap over episodes (resampled within each task). "
+            "Reproduced: the interval lies above 0; not reproduced: below 0; unsettled: it includes 0.")
     timing_path = os.path.join(out, "timing.json")
     if os.path.exists(timing_path):
         timing = files.read_json(timing_path)
-        md.append(f"Total time of the study's jobs: {sum(timing.values()) / 3600:.2f} h "
-                  f"(`timing.json`: seconds per job, summed over every run of the command).\n")
+        tr = sum(v for k, v in timing.items() if k.startswith(("pretrain ", "train ")))
+        ev = sum(v for k, v in timing.items() if k.startswith("eval "))
+        res["timing_h"] = {"train": tr / 3600, "eval": ev / 3600}
+        md.append(f"Wall-clock of the study's jobs (`timing.json`, summed over every run of the command): "
+                  f"{(tr + ev) / 3600:.2f} h, training {tr / 3600:.2f} h, evaluation {ev / 3600:.2f} h.\n")
     text = "\n".join(md) + "\n"
     files.write_text(os.path.join(out, "study.md"), text)
-    files.write_json(os.path.join(out, "study.json"), {
-        "budget": b, "success": sr, "table1": {f"{m}@{f:g}": v for (m, f), v in t1.items()},
-        "table1_per_task": t1_tasks, "heading": heading, "heading_blind": blind, **extra})
-    _study_plots(out, t1, extra["latency"], {k: get(v) for k, v in tables["figure5"].items()})
+    files.write_json(os.path.join(out, "study.json"), res)
+    _plot(out, res["groups"], tables, group)
     print(text)
-    return sr
+    return res
 
 
-def _study_plots(out, t1, lat, fig5):
+def _has(cell, path):
+    try:
+        episodes(cell, path)
+        return True
+    except KeyError:
+        return False
+
+
+def _plot(out, groups, tables, group):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(1, 3, figsize=(12, 3.4))
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.4))
     for m in wam.MODES:
-        pts = [(f, t1[(m, f)]) for f in (FEW_SHOT, 1.0) if t1.get((m, f))]
+        pts = [(f, groups.get(f"table1/{m}@{f:g}")) for f in (FEW_SHOT, 1.0)]
+        pts = [(f, v) for f, v in pts if v]
         if pts:
-            axes[0].errorbar([100 * f for f, _ in pts], [v[0] for _, v in pts], [v[1] for _, v in pts],
-                             marker="o", capsize=3, label=m)
-    axes[0].set(xlabel="demos used (%)", ylabel="success (%)", title="Table 1", xscale="log")
+            axes[0].errorbar([100 * f for f, _ in pts], [v["mean"] for _, v in pts],
+                             [np.ptp(v["per_seed"]) / 2 for _, v in pts], marker="o", capsize=3, label=m)
+    axes[0].set(xlabel="demos used (%)", ylabel="success (%)", title="Table 1 (bars: half the seeds' range)",
+                xscale="log")
     for m in ("fast", "lawa"):
-        pts = [(e, v) for (mm, e), v in fig5.items() if mm == m and v is not None]
+        pts = [(f, group(tables["table7"][(m, f)])) for f in DATA_SCALE]
+        pts = [(f, v) for f, v in pts if v]
         if pts:
-            axes[1].plot([100 * e for e, _ in pts], [v for _, v in pts], marker="o", label=m)
-    axes[1].set(xlabel="egocentric video used (%)", ylabel="success (%)", title="Figure 5")
-    if lat:
-        axes[2].bar(wam.MODES, [lat[m + "_ms"] for m in wam.MODES], color=["C0", "C1", "C2"])
-        axes[2].set(ylabel="ms per chunk", title="Table 5 (this CPU)")
-    for ax in axes[:2]:
-        ax.legend(), ax.grid(alpha=0.3)
+            axes[1].plot([100 * f for f, _ in pts], [v["mean"] for _, v in pts], marker="o", label=m)
+    axes[1].set(xlabel="demos used (%)", ylabel="success (%)", title="Table 7")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend()
     files.save_figure(fig, os.path.join(out, "study.png"))
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description="Train and evaluate every comparison of the paper.")
+    p = argparse.ArgumentParser(description="Train and evaluate every table and figure of the paper.")
     p.add_argument("--budget", default="default", choices=sorted(STUDY_BUDGETS),
-                   help="step and episode budgets (default: about 3 hours on 2 cores)")
+                   help="default: the README's defaults on the test seeds; tiny: the tests'")
     p.add_argument("--out", default="results", help="output directory (runs/, cells/, study.md, study.json)")
     p.add_argument("--data", default="data", help="data root (collected there when missing)")
-    p.add_argument("--cells", default="", help="comma-separated cells of the plan to run (default: all), "
-                   "e.g. lawa_data1_seed0,fast_data1_seed0")
+    p.add_argument("--cells", default="", help="comma-separated cells of the plan to run (default: all; see --list)")
+    p.add_argument("--list", action="store_true", help="print the plan's cells and what each one feeds, and exit")
+    p.add_argument("--report", action="store_true", help="only write the report from the finished cells")
     a = p.parse_args(argv)
     try:
+        if a.list:
+            b = STUDY_BUDGETS[a.budget]
+            cells, tables, evals = study_plan(b["seeds"], b["ablation_seeds"])
+            feeds = {n: sorted({t for t, g in tables.items() for names in g.values() if n in names} | set(evals[n]))
+                     for n in cells}
+            done = lambda n: "done" if os.path.exists(os.path.join(a.out, "cells", n + ".json")) else ""
+            print("\n".join(f"{n}\t{', '.join(feeds[n])}\t{done(n)}" for n in cells))
+            return 0
+        if a.report:
+            report(a.out, a.budget)
+            return 0
         return study(a.out, a.budget, a.data, [c for c in a.cells.split(",") if c])
     except (FileNotFoundError, ValueError, RuntimeError) as e:
         print(f"error: {e}", file=sys.stderr)

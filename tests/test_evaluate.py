@@ -312,46 +312,116 @@ def test_missing_and_corrupt_checkpoints(tmp_path, capsys):
     assert p.returncode == 1 and "no trained policy" in p.stderr.strip().splitlines()[-1]
 
 
+def test_figure4_shows_every_policy_the_same_expert_driven_state():
+    """Figure 4's maps are drawn on one state per task, reached by the scripted expert
+    (not by each policy's own rollout), so Fast-WAM's and LAWA's rows look at the same scene."""
+    a, b = (evaluate.expert_state("pick_place", xarm_env.TEST_SEED_OFFSET) for _ in range(2))
+    assert np.array_equal(a["base"], b["base"]) and np.array_equal(a["state"], b["state"])
+    env = xarm_env.make_env("pick_place")
+    start, _ = env.reset(seed=xarm_env.TEST_SEED_OFFSET)
+    env.close()
+    assert np.linalg.norm(a["state"][:3] - start["state"][:3]) > 0.02  # the arm has moved
+
+
 def test_study_plan_covers_the_papers_comparisons():
-    cells, tables = study.study_plan((0, 1, 2))
+    cells, tables, evals = study.study_plan((0, 1, 2))
     assert all(len(v) == 3 for v in tables["table1"].values()) and len(tables["table1"]) == 6
-    # Variants at their defaults are the Table 1 cells, trained once.
-    assert tables["table4"][("lawa", 1.0, True)] == tables["table1"][("lawa", 1.0)][0]
-    assert tables["figure5"][("fast", 1.0)] == tables["table1"][("fast", 1.0)][0]
+    # A setting two tables share is one cell, trained once.
+    assert tables["table4"][("lawa", 1.0, True)] == tables["table1"][("lawa", 1.0)][:1]
+    assert tables["figure5"][("fast", 1.0, 1.0)] == tables["table1"][("fast", 1.0)][:1]
+    assert tables["table7"][("lawa", 1.0)] == tables["table1"][("lawa", 1.0)][:1]
     assert tables["table6"][("none", 1.0)] == tables["table4"][("fast", 1.0, False)]
-    assert cells[tables["table6"][("+LA+EP+Flow", 0.1)]] == dict(mode="lawa", seed=0, data_fraction=0.1, no_ego=False,
-                                                                  ego_fraction=1.0, aux="flow", aux_grad=1.0)
-    assert cells[tables["table6"][("+LA+EP", 1.0)]]["aux"] == "none"
+    assert cells[tables["table6"][("+LA+EP+Flow", 0.1)][0]] == dict(
+        mode="lawa", seed=0, data_fraction=0.1, no_ego=False, ego_fraction=1.0, aux="flow", aux_grad=1.0)
+    assert cells[tables["table6"][("+LA+EP", 1.0)][0]]["aux"] == "none"
+    assert cells[tables["table7"][("fast", 0.25)][0]]["data_fraction"] == 0.25
+    # 18 Table 1 cells, 6 without ego, 8 of Table 6, 4 of Table 7, 8 of Figure 5.
+    assert len(cells) == 44
+    # Table 2 on each mode's first full-data seed, Table 3 on every full-data LAWA seed,
+    # Figure 4 on Fast-WAM's and LAWA's first.
+    assert {n for n, e in evals.items() if "table2" in e} == {tables["table1"][(m, 1.0)][0] for m in wam.MODES}
+    assert {n for n, e in evals.items() if "table3" in e} == set(tables["table1"][("lawa", 1.0)])
+    assert {n for n, e in evals.items() if "figure4" in e} == {"fast_data1_seed0", "lawa_data1_seed0"}
     pre = study._pretraining_jobs(cells)
     assert {"tokenizer", "tokenizer_noego_none", "tokenizer_flow_grad1", "tokenizer_grad1", "tokenizer_ego0.1",
             "video_ego0.5"} <= set(pre)
 
 
+def _cell(bits):
+    """A study cell's file with the given per-task successes."""
+    return {"success": {t: list(v) for t, v in bits.items()}}
+
+
+def test_study_claims_known_answers():
+    """The paired contrast and its word on cells of known outcomes."""
+    ones, zeros = _cell({"a": [1] * 10, "b": [1] * 10}), _cell({"a": [0] * 10, "b": [0] * 10})
+    S = ("success",)
+    loaded = {"A": ones, "B": zeros}
+    c = study.paired_contrast(loaded, [(1, ["A"], S), (-1, ["B"], S)], seeds=3)
+    assert c["mean"] == 100 and c["ci95"] == [100, 100] and study.word(c["ci95"]) == "reproduced"
+    c = study.paired_contrast(loaded, [(1, ["B"], S), (-1, ["A"], S)], seeds=3)
+    assert c["mean"] == -100 and study.word(c["ci95"]) == "not reproduced"
+    c = study.paired_contrast(loaded, [(1, ["A"], S), (-1, ["A"], S)], seeds=1)
+    assert c["ci95"] == [0, 0] and study.word(c["ci95"]) == "unsettled"
+    # Three training seeds whose contrasts are +10, +20, +30: the seed-level t-interval,
+    # 20 +- 4.303 * 10 / sqrt(3), includes 0.
+    grid = lambda k: _cell({"a": [1] * k + [0] * (10 - k)})
+    loaded = {"A0": grid(3), "A1": grid(5), "A2": grid(7), "B0": grid(2), "B1": grid(3), "B2": grid(4)}
+    c = study.paired_contrast(loaded, [(1, ["A0", "A1", "A2"], S), (-1, ["B0", "B1", "B2"], S)], seeds=3)
+    assert c["per_seed"] == [10, 20, 30] and c["mean"] == pytest.approx(20)
+    assert c["ci95"] == pytest.approx([20 - 4.303 * 10 / 3 ** 0.5, 20 + 4.303 * 10 / 3 ** 0.5])
+    assert study.word(c["ci95"]) == "unsettled" and c["interval"] == "training seeds (3)"
+    # A seed whose cells are not all done is left out; no seed at all: None.
+    del loaded["B2"]
+    assert study.paired_contrast(loaded, [(1, ["A0", "A1", "A2"], S), (-1, ["B0", "B1", "B2"], S)], 3)["per_seed"] == [10, 20]
+    assert study.paired_contrast(loaded, [(1, ["A2"], S), (-1, ["B2"], S)], 1) is None
+    # A difference of differences (Table 4's "more than"), episode by episode: (1 - 0) - (1 - 1) = 1 everywhere.
+    loaded = {"L1": ones, "L0": zeros, "F1": ones, "F0": ones}
+    c = study.paired_contrast(loaded, [(1, ["L1"], S), (-1, ["L0"], S), (-1, ["F1"], S), (1, ["F0"], S)], 1)
+    assert c["mean"] == 100
+    # Cells on other episodes are refused, not paired.
+    loaded = {"A": ones, "C": _cell({"a": [1] * 9, "b": [1] * 10})}
+    with pytest.raises(ValueError, match="not on the same episodes"):
+        study.paired_contrast(loaded, [(1, ["A"], S), (-1, ["C"], S)], 1)
+
+
 def test_study_runs_and_resumes(tiny_data, tmp_path):
     """Two cells of the plan (LAWA and Fast-WAM, full data, seed 0) through every job kind:
-    pre-training, cells, latency, Table 3's rows and Table 2's perturbations."""
+    pre-training, training, Table 1's success, Table 2's perturbations, Table 3's rows,
+    Figure 4, latency, and the report with its paired claims."""
     out = tmp_path / "results"
     two = ["lawa_data1_seed0", "fast_data1_seed0"]
     args = ("--data", str(tiny_data), "--out", str(out), "--cells", ",".join(two))
-    p = run_script("experiments/study.py", "--budget", "tiny", *args, timeout=900)
-    for f in ("study.md", "study.json", "study.png"):
+    run_script("experiments/study.py", "--budget", "tiny", *args, timeout=900)
+    for f in ("study.md", "study.json", "study.png", "figure4_attention.png"):
         assert (out / f).exists(), f
-    res = json.load(open(out / "study.json"))
-    # One episode of one task: a cell's success is 0 or 100 (%), not a fraction.
-    assert set(res["success"]) == set(two) and all(v in (0, 100) for v in res["success"].values())
     assert sorted(os.listdir(out / "runs")) == ["fast_data1_seed0", "lawa_data1_seed0", "tokenizer", "video"]
-    assert res["latency"]["lawa_gflop"] < res["latency"]["joint_gflop"]
-    assert set(res["perturb"]) == {"lawa", "fast"} and set(res["perturb"]["lawa"]) == set(xarm_env.PERTURBATIONS)
-    for kind in ("gaussian", "shuffle"):  # the unperturbed entry is the cell's own success
-        assert res[f"intervention_{kind}"]["unperturbed"] == [res["success"]["lawa_data1_seed0"]]
+    lawa, fast = (json.load(open(out / "cells" / f"{n}.json")) for n in two)
+    assert lawa["split"] == "test" and lawa["seed0"] == xarm_env.TEST_SEED_OFFSET
+    assert set(lawa["success"]) == {"drawer"} and lawa["success"]["drawer"] in ([0], [1])
+    assert set(lawa["table3"]) == set(study.TABLE3_ROWS) and "table3" not in fast
+    for c in (lawa, fast):
+        assert set(c["table2"]["1"]) == set(xarm_env.PERTURBATIONS) and c["figure4"].endswith(".attention.png")
+    res = json.load(open(out / "study.json"))
+    claims = {c["claim"]: c for c in res["claims"]}
+    full = claims["lawa > fast, full"]
+    a, b = lawa["success"]["drawer"][0], fast["success"]["drawer"][0]
+    assert full["mean"] == 100 * (a - b) and full["interval"] == "episodes (one seed)"
+    assert "mean" not in claims["lawa > fast, few-shot"]  # its cells were not run
+    assert claims["unperturbed > gaussian"]["mean"] == 100 * (a - lawa["table3"]["gaussian"]["drawer"][0])
+    assert res["table5"]["b1"]["lawa_gflop"] < res["table5"]["b1"]["joint_gflop"]
     md = (out / "study.md").read_text()
-    assert "Table 6: components" in md and "Table 3: latent intervention" in md and "Total time" in md
-    assert set(res["heading"]) == set(two)
+    for heading in ("Table 1", "Table 2", "Table 3", "Table 4", "Table 5", "Table 6", "Table 7", "Figure 4",
+                    "Figure 5", "orderings", "Wall-clock"):
+        assert f"## {heading}" in md or heading in md, heading
     timing = json.load(open(out / "timing.json"))
-    assert {"cell lawa_data1_seed0", "cell fast_data1_seed0", "perturbations"} <= set(timing)  # jobs over 1 s
-    # A rerun finds every job done and trains nothing.
+    assert {"train lawa_data1_seed0", "eval lawa_data1_seed0", "eval fast_data1_seed0"} <= set(timing)
+    # A rerun finds every cell done: it trains and evaluates nothing.
     p = run_script("experiments/study.py", "--budget", "tiny", *args, timeout=300)
-    assert "policy" not in p.stderr  # no training stage's progress bar
+    assert "0 jobs to run" in p.stderr and "policy" not in p.stderr
+    p = run_script("experiments/study.py", "--budget", "tiny", "--list", "--out", str(out))
+    done = [line.split("\t")[0] for line in p.stdout.splitlines() if line.endswith("done")]
+    assert sorted(done) == sorted(two)
     p = run_script("experiments/study.py", "--budget", "tiny", "--cells", "lawa_data7", "--out", str(out), check=False)
     assert p.returncode == 1 and "unknown study cell(s) lawa_data7" in p.stderr
 

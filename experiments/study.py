@@ -412,8 +412,8 @@ def report(out, budget_name="default"):
     md = [f"# The study (benchmark v{next(iter(versions), xarm_env.BENCHMARK_VERSION)}, {b['split']} seeds)\n",
           f"Made by `python experiments/study.py{'' if budget_name == 'default' else ' --budget ' + budget_name}` "
           f"from {len(loaded)} of the plan's {len(cells)} cells, at commit(s) "
-          f"{', '.join(sorted({c['commit'] for c in loaded.values()})) or '—'}. Budget: the README's defaults "
-          f"(`{b['preset']}` preset), {b['episodes']} {b['split']} episodes per task from seed "
+          f"{', '.join(sorted({c['commit'] for c in loaded.values()})) or '—'}. Budget: train.py's defaults "
+          f"(`--preset {b['preset']}`), {b['episodes']} {b['split']} episodes per task from seed "
           f"{xarm_env.SPLIT_SEEDS[b['split']]:,}. Success in %; a group of training seeds is shown as its mean "
           f"[95% t-interval over seeds] (per-seed values); '—': not run yet.\n"]
     res = {"budget": b, "cells_done": sorted(loaded), "groups": {}, "claims": []}
@@ -458,7 +458,7 @@ def report(out, budget_name="default"):
     if os.path.exists(lat_path):
         lat = files.read_json(lat_path)
         res["table5"] = lat
-        rows = [[k] + [f"{r[m + '_ms']:.1f}" for m in wam.MODES] + [f"{r['lawa_ms'] / r['joint_ms']:.3f}",
+        rows = [[f"batch {k[1:]}"] + [f"{r[m + '_ms']:.1f}" for m in wam.MODES] + [f"{r['lawa_ms'] / r['joint_ms']:.3f}",
                                                                     f"{r['lawa_ms'] / r['fast_ms']:.3f}"]
                 for k, r in lat.items()]
         r = lat["b1"]
@@ -498,7 +498,8 @@ def report(out, budget_name="default"):
         md.append("## Figure 4: attention of the action tokens over the base camera\n\n![Fast-WAM (top) and LAWA "
                   "(bottom) on the same expert-driven states](figure4_attention.png)\n")
     rows = []
-    for table, claim, terms, paper in claims(tables):
+    order = [f"Table {i}" for i in range(1, 8)] + ["Figure 4", "Figure 5"]
+    for table, claim, terms, paper in sorted(claims(tables), key=lambda c: order.index(c[0])):
         c = paired_contrast(loaded, terms, len(b["seeds"]))
         res["claims"].append({"table": table, "claim": claim, "paper": paper, **(c or {})})
         if c is None:

@@ -389,6 +389,7 @@ def report(out, budget_name="default"):
     b = STUDY_BUDGETS[budget_name]
     cells, tables, _ = study_plan(b["seeds"], b["ablation_seeds"])
     cell_dir = os.path.join(out, "cells")
+    os.makedirs(out, exist_ok=True)
     loaded = {n: files.read_json(os.path.join(cell_dir, n + ".json")) for n in cells
               if os.path.exists(os.path.join(cell_dir, n + ".json"))}
     versions = {c["benchmark_version"] for c in loaded.values()}

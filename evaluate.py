@@ -515,8 +515,8 @@ def latency_models(runs, device="cpu"):
     vocab = train.instruction_vocabulary()
     models, source = {}, {}
     for mode in wam.MODES:
-        path = os.path.join(runs, mode, "ckpt.pt") if runs else ""
-        if path and os.path.exists(path):
+        path = os.path.join(runs or "", mode, "ckpt.pt")
+        if runs and os.path.exists(path):
             models[mode], source[mode] = train.load_policy(path, device)[0], path
         else:
             torch.manual_seed(0)

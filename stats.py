@@ -5,6 +5,7 @@ modes on the same episode seeds).
   * `wilson_interval`: a success rate's 95% interval;
   * `paired_difference`: A - B on the same episodes, a paired-bootstrap interval
     (episodes resampled within each task) and McNemar's exact p;
+  * `bootstrap_mean`: a mean's bootstrap replicates, resampled within tasks (the study's contrasts);
   * `seed_interval`: the mean over training seeds with a t-interval;
   * `compare`: evaluate.py --compare, two result files (or one per training seed a side).
 """
@@ -72,6 +73,16 @@ def paired_difference(a, b, n_boot=10_000, seed=0):
                      "a": 100 * float(np.mean([A[k] for k in keys])), "b": 100 * float(np.mean([B[k] for k in keys])),
                      "a_only": wins, "b_only": losses, "mcnemar_p": mcnemar_exact(wins, losses), "n": len(keys)}
     return out
+
+
+def bootstrap_mean(d, strata, n_boot=10_000, seed=0):
+    """Bootstrap replicates of d's mean, d resampled within each stratum (a task), so every
+    stratum keeps its count; the study's paired contrasts use it."""
+    rng, total, strata = np.random.default_rng(seed), np.zeros(n_boot), np.asarray(strata)
+    for s in dict.fromkeys(strata.tolist()):
+        x = d[strata == s]
+        total += x[rng.integers(len(x), size=(n_boot, len(x)))].sum(1)
+    return total / len(d)
 
 
 def seed_interval(diffs):

@@ -291,21 +291,12 @@ def episodes(cell, path):
     return out
 
 
-def bootstrap_mean(d, strata, n_boot=10_000, seed=0):
-    """Bootstrap replicates of d's mean, d resampled within each stratum (every task keeps its weight)."""
-    rng, total = np.random.default_rng(seed), np.zeros(n_boot)
-    for s in dict.fromkeys(strata):
-        x = d[np.asarray(strata) == s]
-        total += x[rng.integers(len(x), size=(n_boot, len(x)))].sum(1)
-    return total / len(d)
-
-
 def paired_contrast(loaded, terms, seeds):
     """A claim's contrast sum_k w_k * success_k (points), each term (w, group, path) a cell
     group (one cell per training seed) read along `path`, paired on the same episodes.
-    Per seed: the value and a paired-bootstrap interval over episodes; over two or more
-    seeds: the seed-level t-interval. None until every term's cell of some seed exists."""
-    per_seed, cis = [], []
+    Over two or more seeds: the seed-level t-interval of the per-seed values; for one, a
+    paired bootstrap over its episodes. None until every term's cell of some seed exists."""
+    per_seed, one = [], None
     for s in range(seeds):
         cols = []
         for w, group, path in terms:
@@ -323,11 +314,12 @@ def paired_contrast(loaded, terms, seeds):
             raise ValueError(f"a claim's cells are not on the same episodes: {[g[s] for _, g, _ in terms]}")
         d = 100.0 * np.array([sum(w * c[k] for w, c in cols) for k in keys], float)
         per_seed.append(float(d.mean()))
-        cis.append([float(x) for x in np.percentile(bootstrap_mean(d, [k[-2] for k in keys]), [2.5, 97.5])])
+        one = (d, [k[-2] for k in keys])  # the episodes' contrasts and their tasks
     if not per_seed:
         return None
     if len(per_seed) == 1:
-        return {"mean": per_seed[0], "ci95": cis[0], "per_seed": per_seed, "interval": "episodes (one seed)"}
+        ci = [float(x) for x in np.percentile(stats.bootstrap_mean(*one), [2.5, 97.5])]
+        return {"mean": per_seed[0], "ci95": ci, "per_seed": per_seed, "interval": "episodes (one seed)"}
     return {**stats.seed_interval(per_seed), "interval": f"training seeds ({len(per_seed)})"}
 
 
@@ -404,11 +396,14 @@ def report(out, budget_name="default"):
         return 100.0 * float(np.mean(vals))
 
     def group(names, path=("success",), task=None):
-        vals = [rate(n, path, task) for n in names if n in loaded and _has(loaded[n], path)]
-        if not vals:
-            return None
-        return {"mean": float(np.mean(vals)), "per_seed": vals,
-                "ci95": stats.seed_interval(vals)["ci95"] if len(vals) > 1 else None}
+        """The cells' success over training seeds (mean, t-interval, per-seed), None if none has it."""
+        vals = []
+        for n in (n for n in names if n in loaded):
+            try:
+                vals.append(rate(n, path, task))
+            except KeyError:  # the cell was not evaluated on this table
+                pass
+        return stats.seed_interval(vals) if vals else None
 
     md = [f"# The study (benchmark v{next(iter(versions), xarm_env.BENCHMARK_VERSION)}, {b['split']} seeds)\n",
           f"Made by `python experiments/study.py{'' if budget_name == 'default' else ' --budget ' + budget_name}` "
@@ -528,14 +523,6 @@ def report(out, budget_name="default"):
     _plot(out, res["groups"], tables, group)
     print(text)
     return res
-
-
-def _has(cell, path):
-    try:
-        episodes(cell, path)
-        return True
-    except KeyError:
-        return False
 
 
 def _plot(out, groups, tables, group):

@@ -36,7 +36,7 @@ import xarm_env
 @dataclass
 class TrainConfig:
     """One run of one stage."""
-    stage: str = "policy"           # tokenizer | video | policy
+    stage: str = "policy"           # tokenizer | video | latent | policy
     mode: str = "lawa"              # policy mode: fast | joint | lawa
     preset: str = "default"         # default (CPU budget of the README) | tiny (tests)
     steps: int = 0                  # training steps; 0 = the stage's default for the preset
@@ -58,6 +58,8 @@ class TrainConfig:
                                     # paper ~0.2: at 0.2 our synthetic ego clips crowd the arm's motion out of the codes)
     video_robot_share: float = 0.2  # the same among the video expert's pre-training samples
     no_video_pretrain: bool = False  # start the policy's video expert from scratch
+    latent_pretrain: bool = False   # LAWA: start the latent expert from a pre-training on the tokenizer's
+                                    # latents of action-free video (stage "latent"), as the video expert starts
     log_every: int = 25             # steps between metrics.jsonl rows
     ckpt_every: int = 200           # steps between checkpoints
     ema: float = 0.995              # EMA decay of the policy weights used for evaluation
@@ -85,16 +87,16 @@ def make_config(**settings):
 
 # Sized for `train.py --mode lawa` within about 30 min on 2 cores; more tokenizer steps keep
 # more of the arm's motion in the codes, not measurably more LAWA success (results/EXPERIMENTS.md).
-DEFAULT_STEPS = {"default": {"tokenizer": 600, "video": 500, "policy": 2500},
-                 "tiny": {"tokenizer": 6, "video": 4, "policy": 6}}
+DEFAULT_STEPS = {"default": {"tokenizer": 600, "video": 500, "latent": 1000, "policy": 2500},
+                 "tiny": {"tokenizer": 6, "video": 4, "latent": 4, "policy": 6}}
 # With the residual keypoint stem the policy fits faster at 1e-3 than at 3e-4.
-DEFAULT_LR = {"tokenizer": 1e-3, "video": 1e-3, "policy": 1e-3}
+DEFAULT_LR = {"tokenizer": 1e-3, "video": 1e-3, "latent": 1e-3, "policy": 1e-3}
 
 
 # The tokenizer's clips are 5 frames through an encoder and a decoder: 16 keep its
 # 600 steps within the budget.
-DEFAULT_BATCH = {"default": {"tokenizer": 16, "video": 32, "policy": 32},
-                 "tiny": {"tokenizer": 4, "video": 4, "policy": 4}}
+DEFAULT_BATCH = {"default": {"tokenizer": 16, "video": 32, "latent": 32, "policy": 32},
+                 "tiny": {"tokenizer": 4, "video": 4, "latent": 4, "policy": 4}}
 
 
 def stage_lr(cfg):
@@ -150,10 +152,16 @@ def video_name(cfg):
     return "video" + _ego_suffix(cfg) + rs
 
 
+def latent_name(cfg):
+    """The latent expert's pre-training reads one tokenizer and starts from one video expert."""
+    return "latent" + tokenizer_name(cfg)[len("tokenizer"):] + video_name(cfg)[len("video"):]
+
+
 def run_dir(cfg):
     if cfg.out:
         return cfg.out
-    name = {"tokenizer": tokenizer_name(cfg), "video": video_name(cfg), "policy": cfg.mode}[cfg.stage]
+    name = {"tokenizer": tokenizer_name(cfg), "video": video_name(cfg), "latent": latent_name(cfg),
+            "policy": cfg.mode}[cfg.stage]
     return os.path.join(cfg.runs, name)
 
 
@@ -550,6 +558,78 @@ def load_video_expert(model, path):
     return len(keep)
 
 
+LATENT_EXPERT = ("latent_", ".experts.latent.", "time_mlp.latent.")  # its blocks, inputs, outputs, time embedding
+
+
+def finished(path):
+    return os.path.exists(path) and bool(files.load_checkpoint(path).get("done"))
+
+
+def train_latent(cfg):
+    """Pre-train LAWA's latent expert (Eq. (3) for m = lat alone) on the frozen tokenizer's
+    latents of action-free clips, robot and egocentric, at the tokenizer's robot share: the
+    latent expert learns to imagine l_{t+1:t+H} from o_t before any action is seen. It
+    reads o_t through the pre-trained video expert, frozen here, as the policy starts it."""
+    vocab = instruction_vocabulary()
+    tcfg, wcfg = model_configs(cfg, vocab)
+    wcfg = dataclasses.replace(wcfg, mode="lawa")
+    out = run_dir(cfg)
+    steps = cfg.steps or DEFAULT_STEPS[cfg.preset]["latent"]
+    tpath, vpath = (os.path.join(cfg.runs, n(cfg), "ckpt.pt") for n in (tokenizer_name, video_name))
+    if not finished(tpath):
+        print(f"no finished tokenizer at {tpath}: training it first", file=sys.stderr)
+        train_tokenizer(dataclasses.replace(cfg, stage="tokenizer", out="", steps=0, lr=0.0, resume=True))
+    if not finished(vpath):
+        print(f"no finished video pre-training at {vpath}: running it first", file=sys.stderr)
+        train_video(dataclasses.replace(cfg, stage="video", out="", steps=0, lr=0.0, resume=True))
+    tokenizer = load_tokenizer(tpath)
+    sources = video_sources(cfg, wcfg.video_stride, cfg.robot_share)
+    torch.manual_seed(cfg.seed)
+    model = wam.WorldActionModel(wcfg).to(cfg.device)
+    load_video_expert(model, vpath)
+    for name, p in model.named_parameters():  # only the latent expert learns
+        p.requires_grad_(any(k in name or name.startswith(k) for k in LATENT_EXPERT))
+    sampler = tok.ClipSampler(sources, wcfg.video_frames + 1, seed=cfg.seed)
+    with torch.no_grad():  # the targets' normalisation, from the pre-training mix (the policy keeps it)
+        flat = torch.cat([tokenizer.encode(sampler.sample(64)["frames"])[1].reshape(-1, wcfg.code_dim)
+                          for _ in range(8)])
+    model.latent_mean.copy_(flat.mean(0))
+    model.latent_std.copy_(flat.std(0) + 1e-3)
+    os.makedirs(out, exist_ok=True)
+    files.write_json(os.path.join(out, "config.json"), {"train": resolved(cfg, steps), "wam": asdict(wcfg),
+                                                  "sources": alignment(sources), "tokenizer": tpath, "video": vpath})
+    trainer = Trainer(cfg, model, out, extra_state={"config": asdict(wcfg), "tokenizer": tpath})
+    bs = batch_size(cfg)
+
+    def batch_fn(step, rng):
+        sampler.rng = rng
+        b = sampler.sample(bs)
+        f = b["frames"].to(cfg.device)
+        with torch.no_grad():
+            latent = tokenizer.encode(f)[1]                                            # (B, F, L, d_q)
+        batch = {"base": f[:, 0], "words": torch.zeros(bs, 1, dtype=torch.long, device=cfg.device),
+                 "latent": latent, "latent_valid": b["valid"].to(cfg.device)}
+        return trainer.ddp(batch)
+
+    done = trainer.fit(steps, batch_fn, "latent pre-training")
+    if not done:
+        raise Interrupted(trainer.interrupted)
+    if trainer.rank == 0:
+        plot_losses(trainer.metrics, os.path.join(out, "loss.png"), ["loss", "loss_latent"])
+    return out
+
+
+def load_latent_expert(model, path):
+    """Copy the pre-trained latent expert and its targets' normalisation into a policy."""
+    state = files.load_checkpoint(path)["model"]
+    own = model.state_dict()
+    keep = {k: v for k, v in state.items() if (any(p in k or k.startswith(p) for p in LATENT_EXPERT)
+                                               or k in ("latent_mean", "latent_std"))
+            and k in own and own[k].shape == v.shape}
+    model.load_state_dict(keep, strict=False)
+    return len(keep)
+
+
 # ----------------------------------------------------------------------------
 # Stage 2: the policy, Eq. (4)
 # ----------------------------------------------------------------------------
@@ -667,6 +747,10 @@ def train_policy(cfg):
     if not cfg.no_video_pretrain and not (os.path.exists(vpath) and files.load_checkpoint(vpath).get("done")):
         print(f"no finished video pre-training at {vpath}: running it first", file=sys.stderr)
         train_video(dataclasses.replace(cfg, stage="video", out="", steps=0, lr=0.0, resume=True))
+    lpath = os.path.join(cfg.runs, latent_name(cfg), "ckpt.pt")
+    if cfg.mode == "lawa" and cfg.latent_pretrain and not finished(lpath):
+        print(f"no finished latent pre-training at {lpath}: running it first", file=sys.stderr)
+        train_latent(dataclasses.replace(cfg, stage="latent", out="", steps=0, lr=0.0, resume=True))
     torch.manual_seed(cfg.seed)
     model = wam.WorldActionModel(wcfg).to(cfg.device)
     if not cfg.no_video_pretrain:
@@ -676,7 +760,11 @@ def train_policy(cfg):
     states = np.concatenate([ep["observation.state"] for ep in episodes])
     model.state_mean.copy_(torch.as_tensor(states.mean(0)))
     model.state_std.copy_(torch.as_tensor(states.std(0) + 1e-3))
-    if latents is not None:
+    if cfg.mode == "lawa" and cfg.latent_pretrain:  # its normalisation comes with it
+        n = load_latent_expert(model, lpath)
+        extra["latent_pretrain"] = lpath
+        print(f"latent expert initialised from {lpath} ({n} tensors)", file=sys.stderr)
+    elif latents is not None:
         flat = np.concatenate([l.reshape(-1, wcfg.code_dim) for l in latents])
         model.latent_mean.copy_(torch.as_tensor(flat.mean(0)))
         model.latent_std.copy_(torch.as_tensor(flat.std(0) + 1e-3))
@@ -730,7 +818,7 @@ def load_policy(path, device="cpu"):
 # ----------------------------------------------------------------------------
 # Command line
 # ----------------------------------------------------------------------------
-STAGES = {"tokenizer": train_tokenizer, "video": train_video, "policy": train_policy}
+STAGES = {"tokenizer": train_tokenizer, "video": train_video, "latent": train_latent, "policy": train_policy}
 
 
 def field_comments(cls):
@@ -771,7 +859,7 @@ def parse_config(argv=None):
     a = p.parse_args(argv)
     cfg = make_config(**vars(a))
     t, w = cfg.tokenizer, cfg.policy
-    checks = [(cfg.stage in ("tokenizer", "video", "policy"), f"unknown --stage {cfg.stage!r}; choose tokenizer, video or policy"),
+    checks = [(cfg.stage in STAGES, f"unknown --stage {cfg.stage!r}; choose {', '.join(STAGES)}"),
               (cfg.mode in wam.MODES, f"unknown --mode {cfg.mode!r}; choose from {', '.join(wam.MODES)}"),
               (0 < cfg.data_fraction <= 1, f"--data-fraction must be in (0, 1], got {cfg.data_fraction}"),
               (0 < cfg.ego_fraction <= 1, f"--ego-fraction must be in (0, 1], got {cfg.ego_fraction}"),

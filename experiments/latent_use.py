@@ -125,10 +125,11 @@ def nearest_codes(model, tokenizer, latents):
     return tokenizer.nsvq.nearest(latents * model.latent_std + model.latent_mean)
 
 
-def code_accuracy(model, tokenizer, latents, codes):
+def code_accuracy(model, tokenizer, latents, codes, tokens=None):
     """Share of latent tokens (normalised, (B, F*L, d_q)) whose nearest codebook entry
-    is the true future's code (codes (B, F*L))."""
-    return float((nearest_codes(model, tokenizer, latents) == codes).float().mean())
+    is the true future's code (codes (B, F*L)); of the first `tokens` positions only if given."""
+    hit = nearest_codes(model, tokenizer, latents) == codes
+    return float(hit[:, :tokens].float().mean())
 
 
 def majority_accuracy(codes):
@@ -136,7 +137,7 @@ def majority_accuracy(codes):
     return float(np.mean([np.bincount(c).max() / len(c) for c in codes.T.numpy()]))
 
 
-def latent_use(runs, tasks, episodes, samples=3, tokenizer_ckpt=""):
+def latent_use(runs, tasks, episodes, samples=3, tokenizer_ckpt="", expert_noise=0.1):
     """{task: {row: error}} for every policy under `runs` and LAWA's variants."""
     policies = {m: train.load_policy(os.path.join(runs, m, "ckpt.pt")) for m in wam.MODES
                 if os.path.exists(os.path.join(runs, m, "ckpt.pt"))}
@@ -147,7 +148,7 @@ def latent_use(runs, tasks, episodes, samples=3, tokenizer_ckpt=""):
     tokenizer = train.load_tokenizer(tokenizer_ckpt or train.policy_tokenizer(os.path.join(runs, "lawa", "ckpt.pt"), state))
     res = {}
     for task in tasks:
-        eps, picks = expert_samples(task, episodes, lawa.cfg.horizon)
+        eps, picks = expert_samples(task, episodes, lawa.cfg.horizon, noise=expert_noise)
         lat = train.latent_targets(tokenizer, eps, lawa.cfg)                           # [(T, F, L, d_q)]
         images, words, st, target = batch_inputs(lawa, eps, picks)
         oracle = torch.as_tensor(np.stack([lat[e][t] for e, t in picks])).float()
@@ -162,7 +163,7 @@ def latent_use(runs, tasks, episodes, samples=3, tokenizer_ckpt=""):
             row[mode] = float(np.mean([chunk_error(model.sample(*x, generator=torch.Generator().manual_seed(k))
                                                    ["action"], target) for k in range(samples)]))
         for v in VARIANTS:
-            errs, accs = [], []
+            errs, accs, firsts = [], [], []
             for k in range(samples):
                 given = {"shuffled": shuffled, "noise": torch.randn(oracle.shape, generator=torch.Generator().manual_seed(
                     1000 + k))}.get(v, oracle)
@@ -170,9 +171,11 @@ def latent_use(runs, tasks, episodes, samples=3, tokenizer_ckpt=""):
                 errs.append(chunk_error(act, target))
                 if v == "imagined":
                     accs.append(code_accuracy(lawa, tokenizer, lat_hat, codes))
+                    firsts.append(code_accuracy(lawa, tokenizer, lat_hat, codes, lawa.cfg.latent_tokens))
             row[f"lawa_{v}"] = float(np.mean(errs))
             if accs:
                 row["code_imagined"] = float(np.mean(accs))
+                row["code_imagined_first"] = float(np.mean(firsts))
         # Yardsticks of the code accuracy: another sample's true codes (chance), and the
         # most common code of each token position (what a latent expert ignoring o_t can reach).
         row["code_shuffled"] = code_accuracy(lawa, tokenizer, shuffled, codes)
@@ -192,7 +195,7 @@ def markdown(res):
         lines.append(f"| {task} | {row['samples']} | " + " | ".join(f"{row[c]:.4f}" for c in cols) + " |")
     return "\n".join(lines) + ("\n\nlawa_*, fast, joint: MSE of the chunk's dx, dy, dz against the expert's next "
                                "actions (held-out layouts). code_imagined: share of imagined latent tokens whose "
-                               "nearest code is the true future's; code_shuffled: the same for another sample's "
+                               "nearest code is the true future's (_first: of the next transition's tokens only); code_shuffled: the same for another sample's "
                                "true codes (chance); code_majority: always each token position's most common "
                                "code.\n") + tau_markdown(res)
 
@@ -216,6 +219,9 @@ def main(argv=None):
     p.add_argument("--episodes", type=int, default=6, help="held-out expert episodes per task")
     p.add_argument("--samples", type=int, default=3, help="draws of the flow noise per chunk")
     p.add_argument("--tokenizer-ckpt", default="", help="tokenizer for the oracle (default: the one LAWA trained with)")
+    p.add_argument("--expert-noise", type=float, default=0.1,
+                   help="the replayed expert's action noise (0.1: the demos'; 0: a deterministic future, "
+                        "so the true latents say nothing o_t does not)")
     p.add_argument("--out", default="", help="output directory (default <runs>/eval)")
     a = p.parse_args(argv)
     try:
@@ -224,8 +230,10 @@ def main(argv=None):
         p.error(str(e))
     if a.episodes < 1 or a.samples < 1:
         p.error("--episodes and --samples must be >= 1")
+    if not 0 <= a.expert_noise < 1:
+        p.error(f"--expert-noise must be in [0, 1), got {a.expert_noise}")
     try:
-        res = latent_use(a.runs, tasks, a.episodes, a.samples, a.tokenizer_ckpt)
+        res = latent_use(a.runs, tasks, a.episodes, a.samples, a.tokenizer_ckpt, a.expert_noise)
     except (FileNotFoundError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 1

@@ -7,7 +7,8 @@ retain transition information that cannot be inferred from static appearance").
 On the held-out tenth of each video source: next-frame L1 of the forward decoder with
 the true latent, with latents shuffled across the batch and of copying the previous
 frame; mask IoU beside the copy-oracle (the previous frame's true mask); usage and
-perplexity of the codes. Then the action probe, the standard test of latent actions:
+perplexity of the codes, how steady they are along a demo (`code_persistence`) and how
+far the robot's state and motion set them (`code_predictability`). Then the action probe, the standard test of latent actions:
 a ridge regression from a robot transition's hard latent to what the robot did in the
 steps it spans, R^2 on held-out demos, beside two baselines through the same probe (an
 untrained tokenizer, the pooled pixel difference).
@@ -20,6 +21,7 @@ import sys
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # the repository root
 import files  # noqa: E402
@@ -60,6 +62,89 @@ def tokenizer_metrics(path, data="data", batches=8):
         res[key + "_r2"], res[key + "_r2_xyz"] = probe["r2"], probe["r2_xyz"]
         res[key + "_gripper_acc"] = probe["gripper_acc"]
     res["action_probe_gripper_majority"] = probe["gripper_majority"]
+    codes = transition_codes(model, episodes)
+    if codes:
+        res.update(code_persistence(codes))
+        res.update(code_predictability(codes, model.cfg.robot_stride, model.cfg.codebook_size))
+    return res
+
+
+@torch.no_grad()
+def transition_codes(tokenizer, episodes):
+    """Per demo: the code indices (n, L) and embeddings (n, L, d_q) of each probed
+    transition's latent, and its t (demos shorter than one transition left out)."""
+    out = []
+    for ep in episodes:
+        clips, ts = probe_clips(ep, tokenizer.cfg.robot_stride, tokenizer.cfg.clip_frames)
+        if len(ts):
+            idx, lat = tokenizer.encode(clips)
+            out.append((ep, idx[:, 0], lat[:, 0], ts))
+    return out
+
+
+def code_persistence(codes):
+    """How steady the codes are along a demo: the share of latent tokens whose code is the
+    same as in the next probed transition (the motion that follows), beside the same share
+    between random pairs of transitions at the same token position (chance); and the mean
+    cosine of the two codebook embeddings, beside its chance. Codes that flip between
+    neighbouring transitions of one smooth motion are targets o_t hardly determines."""
+    same = torch.cat([(i[1:] == i[:-1]).float().flatten() for _, i, _, _ in codes])
+    cos = torch.cat([F.cosine_similarity(l[1:], l[:-1], dim=-1).flatten() for _, _, l, _ in codes])
+    idx, lat = torch.cat([c[1] for c in codes]), torch.cat([c[2] for c in codes])
+    perm = torch.randperm(len(idx), generator=torch.Generator().manual_seed(0))     # mostly other demos
+    return {"code_persistence": float(same.mean()), "code_persistence_chance": float((idx[perm] == idx).float().mean()),
+            "code_cosine_next": float(cos.mean()),
+            "code_cosine_chance": float(F.cosine_similarity(lat[perm], lat, dim=-1).mean())}
+
+
+def code_predictability(codes, stride, num_codes, steps=1500, fit_fraction=0.8, seed=0):
+    """How far the codes are set by what the robot was and did: held-out accuracy (demos
+    split as the action probe splits them) of a small MLP classifying each latent token's
+    code from the robot's state at t (`code_from_state_acc`: part of what o_t shows; a
+    latent expert that reads o_t can do as well) and from the state plus the motion
+    executed over the transition (`code_from_motion_acc`), beside each token position's
+    most common code (`code_majority_acc`). `code_from_state_sampled`: the mean probability
+    the state-only MLP gives the true code, i.e. how often a code drawn from its predicted
+    distribution is the true one (what a latent expert sampling its imagination can expect)."""
+    by_task = {}
+    for c in codes:
+        by_task.setdefault(str(c[0]["task"][0]), []).append(c)
+    xs, ys, test = [], [], []
+    for cs in by_task.values():
+        n_fit = max(1, min(len(cs) - 1, int(round(fit_fraction * len(cs)))))
+        for i, (ep, idx, _, ts) in enumerate(cs):
+            state = ep["observation.state"]
+            moved = state[:, xarm_env.STATE_COMMAND_POSE][ts + stride] - state[:, xarm_env.STATE_COMMAND_POSE][ts]
+            moved[:, 3] = (moved[:, 3] + np.pi) % (2 * np.pi) - np.pi
+            grip = state[:, xarm_env.STATE_GRIPPER_COMMAND]
+            xs.append(np.concatenate([state[ts], moved / PROBE_ACTION_SCALE, (grip[ts + stride] - grip[ts])[:, None]], 1))
+            ys.append(idx)
+            test.append(np.full(len(ts), i >= n_fit))
+    x, y, test = np.concatenate(xs).astype(np.float32), torch.cat(ys).long(), torch.as_tensor(np.concatenate(test))
+    x = torch.as_tensor((x - x[~test.numpy()].mean(0)) / (x[~test.numpy()].std(0) + 1e-6))
+    K, L, n_state = num_codes, y.shape[1], xs[0].shape[1] - 5
+    res = {}
+    for key, cols in (("code_from_state_acc", slice(0, n_state)), ("code_from_motion_acc", slice(None))):
+        torch.manual_seed(seed)
+        xf = x[:, cols]
+        net = torch.nn.Sequential(torch.nn.Linear(xf.shape[1], 256), torch.nn.GELU(), torch.nn.Linear(256, 256),
+                                  torch.nn.GELU(), torch.nn.Linear(256, L * K))
+        opt = torch.optim.AdamW(net.parameters(), 1e-3, weight_decay=1e-4)
+        fit = torch.nonzero(~test).flatten()
+        for _ in range(steps):
+            b = fit[torch.randint(len(fit), (512,))]
+            loss = F.cross_entropy(net(xf[b]).view(-1, K), y[b].flatten())
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        with torch.no_grad():
+            logits = net(xf[test]).view(-1, L, K)
+            res[key] = float((logits.argmax(-1) == y[test]).float().mean())
+            if key == "code_from_state_acc":
+                p = logits.softmax(-1).gather(-1, y[test][..., None])
+                res["code_from_state_sampled"] = float(p.mean())
+    majority = torch.stack([torch.bincount(y[~test][:, j], minlength=K).argmax() for j in range(L)])
+    res["code_majority_acc"] = float((y[test] == majority).float().mean())
     return res
 
 
@@ -143,7 +228,7 @@ def tokenizer_table(ckpt, data, out):
     """Print the metrics of `ckpt` on the held-out clips of `data` as tables; write
     <out>/tokenizer_metrics.json."""
     res = tokenizer_metrics(ckpt, data)
-    keys = [k for k in res if k != "sources" and not k.startswith("action_probe")]
+    keys = [k for k in res if k != "sources" and not k.startswith(("action_probe", "code_"))]
     print("| clips | " + " | ".join(keys) + " |\n|---|" + "---|" * len(keys))
     for name, r in [("all (training mix)", res)] + list(res["sources"].items()):
         print(f"| {name} | " + " | ".join(f"{r[k]:.4f}" for k in keys) + " |")
@@ -155,6 +240,14 @@ def tokenizer_table(ckpt, data, out):
         print(f"| {name} | {res[key + '_r2']:.3f} | {', '.join(f'{v:.2f}' for v in res[key + '_r2_xyz'])} | "
               f"{res[key + '_gripper_acc']:.3f} |")
     print(f"(gripper: always guessing the most common change scores {res['action_probe_gripper_majority']:.3f})")
+    if "code_persistence" in res:
+        print(f"\ncodes along a demo: the next transition's code is the same for {res['code_persistence']:.3f} "
+              f"of the tokens (another demo's, chance: {res['code_persistence_chance']:.3f}); cosine of the "
+              f"two embeddings {res['code_cosine_next']:.3f} (chance {res['code_cosine_chance']:.3f})")
+        print(f"a code from the robot's state: {res['code_from_state_acc']:.3f} held out (drawn from the "
+              f"predicted distribution: {res['code_from_state_sampled']:.3f}); from the state and the "
+              f"motion done: {res['code_from_motion_acc']:.3f}; each position's most common code: "
+              f"{res['code_majority_acc']:.3f}")
     os.makedirs(out, exist_ok=True)
     files.write_json(os.path.join(out, "tokenizer_metrics.json"), res)
     return res

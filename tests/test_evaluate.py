@@ -258,6 +258,36 @@ def test_action_probe_scores_known_answers():
     assert abs(noise["r2"]) < 0.1 and noise["gripper_acc"] == pytest.approx(noise["gripper_majority"], abs=0.05)
 
 
+def test_code_steadiness_and_predictability_known_answers():
+    """Codes that are the sign pattern of the motion done are predicted from the motion
+    (near 1) but not from the state alone, whose pose is a random walk here; codes that
+    never change persist with share 1; codes drawn at random persist at about chance and
+    are predicted at about the majority's rate."""
+    stride, K, eps = 2, 8, _probe_episodes(n=40, T=60)
+    steady, motion_codes, random_codes = [], [], []
+    rng = np.random.default_rng(2)
+    for ep in eps:
+        ts = np.arange(0, len(ep["action"]) - stride, tokenizer_probe.PROBE_EVERY)
+        moved = np.stack([ep["executed"][t:t + stride, :3].sum(0) for t in ts])
+        code = torch.as_tensor((moved > 0) @ np.array([1, 2, 4]))[:, None].repeat(1, 2)  # (n, L=2), K = 8
+        lat = torch.nn.functional.one_hot(code, K).float()
+        motion_codes.append((ep, code, lat, ts))
+        steady.append((ep, torch.zeros_like(code), torch.ones(len(ts), 2, 3), ts))
+        rnd = torch.as_tensor(rng.integers(0, K, code.shape))
+        random_codes.append((ep, rnd, torch.nn.functional.one_hot(rnd, K).float(), ts))
+    assert tokenizer_probe.code_persistence(steady)["code_persistence"] == 1.0
+    assert tokenizer_probe.code_persistence(steady)["code_cosine_next"] == pytest.approx(1.0)
+    chance = tokenizer_probe.code_persistence(random_codes)
+    assert chance["code_persistence"] == pytest.approx(1 / K, abs=0.04)
+    assert chance["code_persistence_chance"] == pytest.approx(1 / K, abs=0.04)
+    known = tokenizer_probe.code_predictability(motion_codes, stride, K, steps=400)
+    assert known["code_from_motion_acc"] > 0.9
+    assert known["code_from_state_acc"] < 0.4 and known["code_majority_acc"] < 0.3
+    rand = tokenizer_probe.code_predictability(random_codes, stride, K, steps=400)
+    assert rand["code_from_motion_acc"] < 0.25 and rand["code_from_state_acc"] < 0.25
+    assert rand["code_from_state_sampled"] == pytest.approx(1 / K, abs=0.04)  # a draw from a flat guess
+
+
 def test_heading_agreement_measures_what_it_says(tiny_runs, tmp_path):
     """A stand-in policy that replays the expert scores 1, its mirror image -1."""
     class Replay:

@@ -2,6 +2,7 @@
 DDP with two CPU processes, bad options."""
 import dataclasses
 import json
+import os
 import signal
 import socket
 import subprocess
@@ -311,3 +312,44 @@ def test_a_policys_tokenizer_is_found_beside_it(tmp_path, monkeypatch):
     assert train.policy_tokenizer(str(moved / "lawa" / "ckpt.pt"), state) == "runs/tokenizer_k32/ckpt.pt"
     with pytest.raises(ValueError, match="records no tokenizer"):
         train.policy_tokenizer(str(moved / "lawa" / "ckpt.pt"), {})
+
+
+def test_latent_pretraining_trains_the_latent_expert_alone_and_starts_the_policy(tiny_data, tiny_runs, tmp_path):
+    """--latent-pretrain: the stage changes only the latent expert (the video expert it reads
+    o_t through is the pre-trained one, bit for bit), its targets' normalisation is the
+    pre-training mix's, and the policy starts from both: before any policy step its latent
+    expert is the pre-trained one, and the policy records where it came from."""
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    for stage in ("tokenizer", "video"):  # reuse the session's tiny tokenizer and video expert
+        (runs / stage).symlink_to(tiny_runs / stage)
+    common = ["train.py", "--mode", "lawa", "--preset", "tiny", "--data", str(tiny_data), "--runs", str(runs)]
+    run_script(*common, "--stage", "latent")
+    run_script(*common, "--latent-pretrain", "--stop-after", "1")  # one policy step from it
+    pre = files.load_checkpoint(str(runs / "latent" / "ckpt.pt"))
+    video = files.load_checkpoint(str(tiny_runs / "video" / "ckpt.pt"))["model"]
+    assert pre["done"]
+    torch.manual_seed(0)  # the stage's initialisation (seed 0), before the video expert is loaded
+    init = wam.WorldActionModel(wam.WAMConfig(**pre["config"])).state_dict()
+
+    def latent_part(k):
+        return any(p in k or k.startswith(p) for p in train.LATENT_EXPERT)
+
+    for k, v in pre["model"].items():
+        if k in ("latent_mean", "latent_std"):
+            continue
+        if k.startswith("video_") or ".experts.video." in k or k.startswith("time_mlp.video."):
+            assert torch.equal(v, video[k]), k  # the pre-trained video expert, frozen
+        elif not latent_part(k):
+            assert torch.equal(v, init[k]), k  # the action expert and the rest: untouched
+    assert any(not torch.equal(v, init[k]) for k, v in pre["model"].items() if latent_part(k))  # it learned
+    assert not torch.equal(pre["model"]["latent_std"], torch.ones_like(pre["model"]["latent_std"]))
+    model = wam.WorldActionModel(wam.WAMConfig(**pre["config"]))
+    fresh = {k: v.clone() for k, v in model.state_dict().items()}
+    assert train.load_latent_expert(model, str(runs / "latent" / "ckpt.pt")) > 0
+    for k, v in model.state_dict().items():
+        is_latent = latent_part(k) or k in ("latent_mean", "latent_std")
+        assert torch.equal(v, pre["model"][k]) if is_latent else torch.equal(v, fresh[k]), k
+    policy = files.load_checkpoint(str(runs / "lawa" / "ckpt.pt"))
+    assert policy["latent_pretrain"].endswith(os.path.join("latent", "ckpt.pt"))
+    assert torch.equal(policy["model"]["latent_mean"], pre["model"]["latent_mean"])  # kept, not recomputed

@@ -184,16 +184,24 @@ def pixel_difference_features(ep, stride, pool=4):
 PROBE_ACTION_SCALE = np.array([xarm_env.MAX_DPOS] * 3 + [xarm_env.MAX_DYAW], np.float32)  # m, m, m, rad per unit action
 
 
-def action_probe(episodes, features, stride, ridge=1.0, fit_fraction=0.8):
+RIDGES = (1.0, 10.0, 100.0, 1000.0, 10000.0)  # the probe's penalty is chosen among these
+
+
+def action_probe(episodes, features, stride, ridge=None, fit_fraction=0.8):
     """R^2 on held-out demos of a ridge regression from features(ep) -> (n, d) to the executed
     dx, dy, dz, dyaw summed over the s steps of each transition (r2: mean over dx, dy, dz), and
-    the accuracy of the gripper's change (closes / opens / neither) from the same features."""
+    the accuracy of the gripper's change (closes / opens / neither) from the same features.
+    ridge=None: the penalty in RIDGES that scores best on the last fifth of the fitting demos
+    (the held-out demos never choose it), then refit on all of them. A fixed 1 let the pixel
+    difference's near-constant background pixels blow up on held-out demos (R^2 -1.9 on v4)."""
     by_task = {}
     for ep in episodes:
         by_task.setdefault(str(ep["task"][0]), []).append(ep)
     split = {"fit": ([], [], []), "test": ([], [], [])}
+    inner = []  # per fitting row: is its demo among the last fifth of the fitting demos (chooses the penalty)
     for eps in by_task.values():
         n_fit = max(1, min(len(eps) - 1, int(round(fit_fraction * len(eps)))))  # >= 1 held out where 2 exist
+        n_inner = max(1, int(round(fit_fraction * n_fit)))
         for i, ep in enumerate(eps):
             x, ts = features(ep)
             if len(ts) == 0:  # shorter than one transition
@@ -209,6 +217,8 @@ def action_probe(episodes, features, stride, ridge=1.0, fit_fraction=0.8):
             change = np.sign(np.round(grip[ts + stride] - grip[ts], 3)).astype(int) + 1  # 0 opens, 1 no, 2 closes
             for store, v in zip(split["fit" if i < n_fit else "test"], (x, moved, change)):
                 store.append(v)
+            if i < n_fit:
+                inner.append(np.full(len(ts), i >= n_inner))
     if not split["fit"][0] or not split["test"][0]:
         raise ValueError("the action probe needs at least two demos of a task, one to fit and one to score")
     (xf, yf, cf), (xt, yt, ct) = [[np.concatenate(v) for v in split[k]] for k in ("fit", "test")]
@@ -216,12 +226,25 @@ def action_probe(episodes, features, stride, ridge=1.0, fit_fraction=0.8):
     xf, xt = (xf - mu) / sd, (xt - mu) / sd
     xf, xt = [np.concatenate([x, np.ones((len(x), 1))], 1) for x in (xf, xt)]
     targets = np.concatenate([yf, np.eye(3)[cf]], 1)                                   # (n, 4 + 3)
-    w = np.linalg.solve(xf.T @ xf + ridge * np.eye(xf.shape[1]), xf.T @ targets)
+
+    def solve(x, y, lam):
+        return np.linalg.solve(x.T @ x + lam * np.eye(x.shape[1]), x.T @ y)
+
+    chose = ridge
+    if chose is None:
+        val = np.concatenate(inner)
+        if val.all() or not val.any():  # too few demos to hold some back: the smallest penalty
+            chose = RIDGES[0]
+        else:
+            def val_error(lam):
+                return float((((xf[val] @ solve(xf[~val], targets[~val], lam))[:, :4] - yf[val]) ** 2).mean())
+            chose = min(RIDGES, key=val_error)
+    w = solve(xf, targets, chose)
     pred = xt @ w
     r2 = 1 - ((pred[:, :4] - yt) ** 2).sum(0) / ((yt - yt.mean(0)) ** 2).sum(0)
     return {"r2": float(r2[:3].mean()), "r2_xyz": [round(float(v), 4) for v in r2[:3]], "r2_yaw": float(r2[3]),
             "gripper_acc": float((pred[:, 4:].argmax(1) == ct).mean()),
-            "gripper_majority": float(np.bincount(ct, minlength=3).max() / len(ct))}
+            "gripper_majority": float(np.bincount(ct, minlength=3).max() / len(ct)), "ridge": float(chose)}
 
 
 def tokenizer_table(ckpt, data, out):

@@ -256,6 +256,10 @@ def test_action_probe_scores_known_answers():
     rng = np.random.default_rng(1)
     noise = tokenizer_probe.action_probe(eps, lambda ep: (rng.normal(size=(len(truth(ep)[1]), 8)), truth(ep)[1]), stride)
     assert abs(noise["r2"]) < 0.1 and noise["gripper_acc"] == pytest.approx(noise["gripper_majority"], abs=0.05)
+    # The penalty is chosen on held-back fitting demos: the least for features that are the
+    # answer, the most for features that are noise (the mean is the best guess).
+    assert tokenizer_probe.action_probe(eps, truth, stride)["ridge"] == min(tokenizer_probe.RIDGES)
+    assert noise["ridge"] == max(tokenizer_probe.RIDGES)
 
 
 def test_code_steadiness_and_predictability_known_answers():

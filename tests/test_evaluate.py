@@ -148,7 +148,9 @@ def test_imagine_and_tokenizer(tiny_runs, tiny_data, tmp_path):
     res = _last_json(p)
     keys = {"l1_true", "l1_shuffled", "l1_copy", "mask_iou", "mask_iou_copy", "code_usage", "perplexity"}
     probe = {f"action_probe{k}_{m}" for k in ("", "_continuous", "_untrained", "_pixels") for m in ("r2", "r2_xyz", "gripper_acc")}
-    assert keys | probe | {"sources", "action_probe_gripper_majority"} == set(res)
+    codes = {"code_persistence", "code_persistence_chance", "code_cosine_next", "code_cosine_chance",
+             "code_from_state_acc", "code_from_state_sampled", "code_from_motion_acc", "code_majority_acc"}
+    assert keys | probe | codes | {"sources", "action_probe_gripper_majority"} == set(res)
     assert all(keys == set(r) for r in res["sources"].values()) and set(res["sources"]) == {"robot", "ego"}
 
 

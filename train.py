@@ -532,12 +532,8 @@ def train_video(cfg):
     bs = batch_size(cfg)
 
     def batch_fn(step, rng):
-        sampler.rng = rng
-        b = sampler.sample(bs)
-        f = b["frames"].to(cfg.device)
-        batch = {"base": f[:, 0], "words": torch.zeros(bs, 1, dtype=torch.long, device=cfg.device),
-                 "future": f[:, 1:], "future_valid": b["valid"].to(cfg.device)}
-        return trainer.ddp(nhwc(batch))
+        f, valid, words = clip_batch(sampler, rng, bs, cfg.device)
+        return trainer.ddp(nhwc({"base": f[:, 0], "words": words, "future": f[:, 1:], "future_valid": valid}))
 
     done = trainer.fit(steps, batch_fn, "video pre-training")
     if not done:
@@ -547,22 +543,39 @@ def train_video(cfg):
     return out
 
 
-def load_video_expert(model, path):
-    """Copy the pre-trained video expert (its blocks, inputs and outputs) into a policy."""
+def expert_part(key, expert):
+    """Whether a state-dict key belongs to one expert: its inputs, outputs and buffers
+    (`video_*`, `latent_*`), its block in every joint layer, its time embedding."""
+    return key.startswith(f"{expert}_") or f".experts.{expert}." in key or key.startswith(f"time_mlp.{expert}.")
+
+
+def load_expert(model, path, expert):
+    """Copy one pre-trained expert (for the latent expert with its targets' normalisation,
+    `latent_mean` / `latent_std`) from the checkpoint at `path` into a policy."""
     state = files.load_checkpoint(path)["model"]
     own = model.state_dict()
-    keep = {k: v for k, v in state.items() if (k.startswith("video_") or ".experts.video." in k
-                                               or k.startswith("time_mlp.video.")) and k in own
-            and own[k].shape == v.shape}
+    keep = {k: v for k, v in state.items() if expert_part(k, expert) and k in own and own[k].shape == v.shape}
     model.load_state_dict(keep, strict=False)
     return len(keep)
 
 
-LATENT_EXPERT = ("latent_", ".experts.latent.", "time_mlp.latent.")  # its blocks, inputs, outputs, time embedding
-
-
 def finished(path):
     return os.path.exists(path) and bool(files.load_checkpoint(path).get("done"))
+
+
+def ensure_stage(cfg, stage, path):
+    """Run `stage` at its defaults first where `path` holds no finished run of it."""
+    if not finished(path):
+        print(f"no finished {stage} run at {path}: running it first", file=sys.stderr)
+        STAGES[stage](dataclasses.replace(cfg, stage=stage, out="", steps=0, lr=0.0, resume=True))
+
+
+def clip_batch(sampler, rng, bs, device):
+    """Action-free clips for the pre-training stages: frames (B, F+1, 3, H, W), their
+    transitions' validity (B, F), and empty instructions (B, 1)."""
+    sampler.rng = rng
+    b = sampler.sample(bs)
+    return b["frames"].to(device), b["valid"].to(device), torch.zeros(bs, 1, dtype=torch.long, device=device)
 
 
 def train_latent(cfg):
@@ -576,19 +589,15 @@ def train_latent(cfg):
     out = run_dir(cfg)
     steps = cfg.steps or DEFAULT_STEPS[cfg.preset]["latent"]
     tpath, vpath = (os.path.join(cfg.runs, n(cfg), "ckpt.pt") for n in (tokenizer_name, video_name))
-    if not finished(tpath):
-        print(f"no finished tokenizer at {tpath}: training it first", file=sys.stderr)
-        train_tokenizer(dataclasses.replace(cfg, stage="tokenizer", out="", steps=0, lr=0.0, resume=True))
-    if not finished(vpath):
-        print(f"no finished video pre-training at {vpath}: running it first", file=sys.stderr)
-        train_video(dataclasses.replace(cfg, stage="video", out="", steps=0, lr=0.0, resume=True))
+    ensure_stage(cfg, "tokenizer", tpath)
+    ensure_stage(cfg, "video", vpath)
     tokenizer = load_tokenizer(tpath)
     sources = video_sources(cfg, wcfg.video_stride, cfg.robot_share)
     torch.manual_seed(cfg.seed)
     model = wam.WorldActionModel(wcfg).to(cfg.device)
-    load_video_expert(model, vpath)
+    load_expert(model, vpath, "video")
     for name, p in model.named_parameters():  # only the latent expert learns
-        p.requires_grad_(any(k in name or name.startswith(k) for k in LATENT_EXPERT))
+        p.requires_grad_(expert_part(name, "latent"))
     sampler = tok.ClipSampler(sources, wcfg.video_frames + 1, seed=cfg.seed)
     with torch.no_grad():  # the targets' normalisation, from the pre-training mix (the policy keeps it)
         flat = torch.cat([tokenizer.encode(sampler.sample(64)["frames"])[1].reshape(-1, wcfg.code_dim)
@@ -602,14 +611,10 @@ def train_latent(cfg):
     bs = batch_size(cfg)
 
     def batch_fn(step, rng):
-        sampler.rng = rng
-        b = sampler.sample(bs)
-        f = b["frames"].to(cfg.device)
+        f, valid, words = clip_batch(sampler, rng, bs, cfg.device)
         with torch.no_grad():
             latent = tokenizer.encode(f)[1]                                            # (B, F, L, d_q)
-        batch = {"base": f[:, 0], "words": torch.zeros(bs, 1, dtype=torch.long, device=cfg.device),
-                 "latent": latent, "latent_valid": b["valid"].to(cfg.device)}
-        return trainer.ddp(batch)
+        return trainer.ddp({"base": f[:, 0], "words": words, "latent": latent, "latent_valid": valid})
 
     done = trainer.fit(steps, batch_fn, "latent pre-training")
     if not done:
@@ -617,17 +622,6 @@ def train_latent(cfg):
     if trainer.rank == 0:
         plot_losses(trainer.metrics, os.path.join(out, "loss.png"), ["loss", "loss_latent"])
     return out
-
-
-def load_latent_expert(model, path):
-    """Copy the pre-trained latent expert and its targets' normalisation into a policy."""
-    state = files.load_checkpoint(path)["model"]
-    own = model.state_dict()
-    keep = {k: v for k, v in state.items() if (any(p in k or k.startswith(p) for p in LATENT_EXPERT)
-                                               or k in ("latent_mean", "latent_std"))
-            and k in own and own[k].shape == v.shape}
-    model.load_state_dict(keep, strict=False)
-    return len(keep)
 
 
 # ----------------------------------------------------------------------------
@@ -737,31 +731,27 @@ def train_policy(cfg):
     latents = None
     if cfg.mode == "lawa":
         tpath = os.path.join(cfg.runs, tokenizer_name(cfg), "ckpt.pt")
-        if not (os.path.exists(tpath) and files.load_checkpoint(tpath).get("done")):
-            print(f"no finished tokenizer at {tpath}: training it first", file=sys.stderr)
-            train_tokenizer(dataclasses.replace(cfg, stage="tokenizer", out="", steps=0, lr=0.0, resume=True))
+        ensure_stage(cfg, "tokenizer", tpath)
         tokenizer = load_tokenizer(tpath)
         latents = latent_targets(tokenizer, episodes, wcfg)
         extra["tokenizer"] = tpath
     vpath = os.path.join(cfg.runs, video_name(cfg), "ckpt.pt")
-    if not cfg.no_video_pretrain and not (os.path.exists(vpath) and files.load_checkpoint(vpath).get("done")):
-        print(f"no finished video pre-training at {vpath}: running it first", file=sys.stderr)
-        train_video(dataclasses.replace(cfg, stage="video", out="", steps=0, lr=0.0, resume=True))
+    if not cfg.no_video_pretrain:
+        ensure_stage(cfg, "video", vpath)
     lpath = os.path.join(cfg.runs, latent_name(cfg), "ckpt.pt")
-    if cfg.mode == "lawa" and cfg.latent_pretrain and not finished(lpath):
-        print(f"no finished latent pre-training at {lpath}: running it first", file=sys.stderr)
-        train_latent(dataclasses.replace(cfg, stage="latent", out="", steps=0, lr=0.0, resume=True))
+    if cfg.mode == "lawa" and cfg.latent_pretrain:
+        ensure_stage(cfg, "latent", lpath)
     torch.manual_seed(cfg.seed)
     model = wam.WorldActionModel(wcfg).to(cfg.device)
     if not cfg.no_video_pretrain:
-        n = load_video_expert(model, vpath)
+        n = load_expert(model, vpath, "video")
         print(f"video expert initialised from {vpath} ({n} tensors)", file=sys.stderr)
     # Normalisation from the training demos.
     states = np.concatenate([ep["observation.state"] for ep in episodes])
     model.state_mean.copy_(torch.as_tensor(states.mean(0)))
     model.state_std.copy_(torch.as_tensor(states.std(0) + 1e-3))
     if cfg.mode == "lawa" and cfg.latent_pretrain:  # its normalisation comes with it
-        n = load_latent_expert(model, lpath)
+        n = load_expert(model, lpath, "latent")
         extra["latent_pretrain"] = lpath
         print(f"latent expert initialised from {lpath} ({n} tensors)", file=sys.stderr)
     elif latents is not None:

@@ -206,7 +206,7 @@ def study(out, budget_name="default", data="data", only=None):
 def _pretrain(fields):
     cfg = train.make_config(**fields)
     path = os.path.join(train.run_dir(cfg), "ckpt.pt")
-    if not (os.path.exists(path) and files.load_checkpoint(path).get("done")):
+    if not train.finished(path):
         return _train(fields)
 
 

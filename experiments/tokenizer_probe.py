@@ -54,7 +54,9 @@ def tokenizer_metrics(path, data="data", batches=8):
         res["sources"][s.name] = tok.evaluate_tokenizer(model, one, batches=batches)
     torch.manual_seed(0)  # the untrained baseline: the same architecture at its initialisation
     untrained = tok.LatentActionTokenizer(model.cfg).eval()
-    for key, feats in (("action_probe", lambda e: probe_features(model, e)),
+    codes = transition_codes(model, episodes)  # the hard latents, encoded once for the probe and the code rows
+    hard = {id(ep): (lat.flatten(1).numpy(), ts) for ep, _, lat, ts in codes}
+    for key, feats in (("action_probe", lambda e: hard.get(id(e)) or probe_features(model, e)),
                        ("action_probe_continuous", lambda e: probe_features(model, e, hard=False)),
                        ("action_probe_untrained", lambda e: probe_features(untrained, e)),
                        ("action_probe_pixels", lambda e: pixel_difference_features(e, model.cfg.robot_stride))):
@@ -62,7 +64,6 @@ def tokenizer_metrics(path, data="data", batches=8):
         res[key + "_r2"], res[key + "_r2_xyz"] = probe["r2"], probe["r2_xyz"]
         res[key + "_gripper_acc"] = probe["gripper_acc"]
     res["action_probe_gripper_majority"] = probe["gripper_majority"]
-    codes = transition_codes(model, episodes)
     if codes:
         res.update(code_persistence(codes))
         res.update(code_predictability(codes, model.cfg.robot_stride, model.cfg.codebook_size))
@@ -122,7 +123,7 @@ def code_predictability(codes, stride, num_codes, steps=1500, fit_fraction=0.8, 
             test.append(np.full(len(ts), i >= n_fit))
     x, y, test = np.concatenate(xs).astype(np.float32), torch.cat(ys).long(), torch.as_tensor(np.concatenate(test))
     x = torch.as_tensor((x - x[~test.numpy()].mean(0)) / (x[~test.numpy()].std(0) + 1e-6))
-    K, L, n_state = num_codes, y.shape[1], xs[0].shape[1] - 5
+    K, L, n_state = num_codes, y.shape[1], codes[0][0]["observation.state"].shape[1]
     res = {}
     for key, cols in (("code_from_state_acc", slice(0, n_state)), ("code_from_motion_acc", slice(None))):
         torch.manual_seed(seed)

@@ -333,7 +333,7 @@ def test_latent_pretraining_trains_the_latent_expert_alone_and_starts_the_policy
     init = wam.WorldActionModel(wam.WAMConfig(**pre["config"])).state_dict()
 
     def latent_part(k):
-        return any(p in k or k.startswith(p) for p in train.LATENT_EXPERT)
+        return train.expert_part(k, "latent")
 
     for k, v in pre["model"].items():
         if k in ("latent_mean", "latent_std"):
@@ -346,7 +346,7 @@ def test_latent_pretraining_trains_the_latent_expert_alone_and_starts_the_policy
     assert not torch.equal(pre["model"]["latent_std"], torch.ones_like(pre["model"]["latent_std"]))
     model = wam.WorldActionModel(wam.WAMConfig(**pre["config"]))
     fresh = {k: v.clone() for k, v in model.state_dict().items()}
-    assert train.load_latent_expert(model, str(runs / "latent" / "ckpt.pt")) > 0
+    assert train.load_expert(model, str(runs / "latent" / "ckpt.pt"), "latent") > 0
     for k, v in model.state_dict().items():
         is_latent = latent_part(k) or k in ("latent_mean", "latent_std")
         assert torch.equal(v, pre["model"][k]) if is_latent else torch.equal(v, fresh[k]), k

@@ -161,7 +161,7 @@ def study(out, budget_name="default", data="data", only=None):
     scale = lambda stage: train.DEFAULT_STEPS[b["preset"]][stage] / train.DEFAULT_STEPS["default"][stage]
     for name, j in _pretraining_jobs(todo).items():
         jobs.append((f"pretrain {name}", TRAIN_S[j["stage"]] * scale(j["stage"]),
-                     lambda j=j: _pretrain({**common, **j})))
+                     lambda j=j: _train({**common, **j})))
     for name, c in todo.items():
         path, run = os.path.join(cell_dir, name + ".json"), os.path.join(runs, name)
         est = n_task * b["episodes"] * EPISODE_S
@@ -185,11 +185,11 @@ def study(out, budget_name="default", data="data", only=None):
     for i, (name, est, fn) in enumerate(jobs):
         t = time.time()
         try:
-            interrupted = fn() == "interrupted"
+            result = fn()
         except KeyboardInterrupt:  # during an evaluation: that cell's file is not written
-            interrupted = True
-        dt, remaining = time.time() - t, remaining - est
-        if dt > 1:  # jobs found finished take no time and say nothing about speed
+            result = "interrupted"
+        interrupted, dt, remaining = result == "interrupted", time.time() - t, remaining - est
+        if result != "found":  # a job found finished took no time and says nothing about speed
             timing[name] = round(timing.get(name, 0.0) + dt, 1)
             files.write_json(timing_path, timing)
             ran_est, ran_s = ran_est + est, ran_s + dt
@@ -203,17 +203,13 @@ def study(out, budget_name="default", data="data", only=None):
     return 0
 
 
-def _pretrain(fields):
-    cfg = train.make_config(**fields)
-    path = os.path.join(train.run_dir(cfg), "ckpt.pt")
-    if not train.finished(path):
-        return _train(fields)
-
-
 def _train(fields):
-    """One training stage from TrainConfig fields (steps 0: the stage's default);
-    "interrupted" on SIGINT/SIGTERM (the stage has checkpointed: a rerun resumes it)."""
+    """One training stage from TrainConfig fields (steps 0: the stage's default); "found" where
+    its run had already finished, "interrupted" on SIGINT/SIGTERM (the stage has checkpointed:
+    a rerun resumes it)."""
     cfg = train.make_config(**fields)
+    if train.finished(os.path.join(train.run_dir(cfg), "ckpt.pt")):
+        return "found"
     try:
         train.STAGES[cfg.stage](cfg)
     except train.Interrupted as e:

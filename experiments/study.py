@@ -437,10 +437,13 @@ def report(out, budget_name="default"):
                 ["mode"] + px + ["total"] + (["paper (LIBERO-Plus)"] if sev == 1 else []), rows,
                 f"{b['perturb_episodes']} episodes per task, mode and perturbation.")
     lawa = tables["table1"][("lawa", 1.0)]
-    rows = [["unperturbed", _fmt(group(lawa)), f"{PAPER['table3']['unperturbed']}"]]
-    rows += [[row, _fmt(group(lawa, ("table3", row))), f"{PAPER['table3'].get(row, '')}"] for row in TABLE3_ROWS]
+    rows = [["unperturbed", _fmt(group(lawa)), "", f"{PAPER['table3']['unperturbed']}"]]
+    for row in TABLE3_ROWS:  # each row's cost: unperturbed - row, paired on the same episodes
+        c = paired_contrast(loaded, [(1, lawa, ("success",)), (-1, lawa, ("table3", row))], len(b["seeds"]))
+        cost = "—" if c is None else f"{c['mean']:+.1f} [{c['ci95'][0]:+.1f}, {c['ci95'][1]:+.1f}], over {c['interval']}"
+        rows.append([row, _fmt(group(lawa, ("table3", row))), cost, f"{PAPER['table3'].get(row, '')}"])
     section("Table 3: LAWA's latent state perturbed, or the expert's true future latents (oracle)",
-            ["latent input", "LAWA", "paper"], rows)
+            ["latent input", "LAWA", "cost (unperturbed - row)", "paper"], rows)
     t4 = tables["table4"]
     rows = [[m, f"{100 * f:g}%", _fmt(group(t4[(m, f, False)])), _fmt(group(t4[(m, f, True)])),
              f"{PAPER['table4_noego'][(m, f)]} / {PAPER['table1'][(m, f)]}"] for m in wam.MODES for f in (FEW_SHOT, 1.0)]

@@ -11,6 +11,7 @@ import torch
 
 import evaluate
 import experts
+import files
 from experiments import heading, study, tokenizer_probe
 import stats
 import tokenizer
@@ -419,6 +420,18 @@ def test_study_claims_known_answers():
     loaded = {"A": ones, "C": _cell({"a": [1] * 9, "b": [1] * 10})}
     with pytest.raises(ValueError, match="not on the same episodes"):
         study.paired_contrast(loaded, [(1, ["A"], S), (-1, ["C"], S)], 1)
+
+
+def test_study_report_table3_costs(tmp_path):
+    """Table 3's cost column: unperturbed - row, paired on the same episodes, from cells of known outcomes."""
+    row = lambda k: {"drawer": [1] * k + [0] * (4 - k)}
+    cell = {"benchmark_version": xarm_env.BENCHMARK_VERSION, "commit": "c", "success": row(3),
+            "table3": {"gaussian": row(1), "shuffle": row(3), "oracle": row(4)}}
+    os.makedirs(tmp_path / "cells")
+    files.write_json(str(tmp_path / "cells" / "lawa_data1_seed0.json"), cell)
+    study.report(str(tmp_path), "tiny")
+    md = (tmp_path / "study.md").read_text()
+    assert "| gaussian | 25.0 | +50.0 [" in md and "| shuffle | 75.0 | +0.0 [" in md and "| oracle | 100.0 | -25.0 [" in md
 
 
 def test_study_runs_and_resumes(tiny_data, tmp_path):

@@ -142,7 +142,7 @@ TRAIN_S = {"tokenizer": 270, "video": 175, "fast": 1100, "joint": 1150, "lawa": 
 EPISODE_S, ORACLE_EPISODE_S = 1.5, 4.0
 
 
-def study(out, budget_name="default", data="data", only=None):
+def study(out, budget_name="default", data="data", only=None, readme=None):
     """Train and evaluate every cell (or those named in `only`) and the latency table,
     then write the report. Finished jobs are skipped, so a rerun resumes."""
     b = STUDY_BUDGETS[budget_name]
@@ -199,7 +199,7 @@ def study(out, budget_name="default", data="data", only=None):
         eta = remaining * (ran_s / ran_est if ran_est else 1.0)
         print(f"[study {i + 1}/{len(jobs)}] {name}: {dt:.0f} s; elapsed {(time.time() - t0) / 60:.1f} min, "
               f"ETA {eta / 60:.1f} min", file=sys.stderr)
-    report(out, budget_name)
+    report(out, budget_name, readme)
     return 0
 
 
@@ -225,9 +225,13 @@ def outcomes(records, seed0, episodes):
 
 
 def _commit():
+    """HEAD's short hash, "-dirty" if a tracked file outside results/ differs from it (the
+    study itself rewrites results/timing.json and the cells while it runs)."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    git = lambda *a: subprocess.run(["git", *a], capture_output=True, text=True, check=True, cwd=root).stdout.strip()
     try:
-        return subprocess.run(["git", "describe", "--always", "--dirty"], capture_output=True, text=True, check=True,
-                              cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__)))).stdout.strip()
+        dirty = git("status", "--porcelain", "--untracked-files=no", "--", ".", ":(exclude)results")
+        return git("rev-parse", "--short", "HEAD") + ("-dirty" if dirty else "")
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
 
@@ -372,8 +376,9 @@ def _fmt(v):
             + " / ".join(f"{x:.1f}" for x in v["per_seed"]) + ")")
 
 
-def report(out, budget_name="default"):
-    """study.md, study.json and study.png from the cells in <out>/cells (any subset of the plan)."""
+def report(out, budget_name="default", readme=None):
+    """study.md, study.json and study.png from the cells in <out>/cells (any subset of the plan);
+    with `readme`, the summary of what has run also replaces that file's study block."""
     b = STUDY_BUDGETS[budget_name]
     cells, tables, _ = study_plan(b["seeds"], b["ablation_seeds"])
     cell_dir = os.path.join(out, "cells")
@@ -401,14 +406,21 @@ def report(out, budget_name="default"):
                 pass
         return stats.seed_interval(vals) if vals else None
 
-    md = [f"# The study (benchmark v{next(iter(versions), xarm_env.BENCHMARK_VERSION)}, {b['split']} seeds)\n",
-          f"Made by `python experiments/study.py{'' if budget_name == 'default' else ' --budget ' + budget_name}` "
-          f"from {len(loaded)} of the plan's {len(cells)} cells, at commit(s) "
-          f"{', '.join(sorted({c['commit'] for c in loaded.values()})) or '—'}. Budget: train.py's defaults "
-          f"(`--preset {b['preset']}`), {b['episodes']} {b['split']} episodes per task from seed "
-          f"{xarm_env.SPLIT_SEEDS[b['split']]:,}. Success in %; a group of training seeds is shown as its mean "
-          f"[95% t-interval over seeds] (per-seed values); '—': not run yet.\n"]
+    title = f"The study (benchmark v{next(iter(versions), xarm_env.BENCHMARK_VERSION)}, {b['split']} seeds)"
+    made = (f"Made by `python experiments/study.py{'' if budget_name == 'default' else ' --budget ' + budget_name}` "
+            f"from {len(loaded)} of the plan's {len(cells)} cells, at commit(s) "
+            f"{', '.join(sorted({c['commit'] for c in loaded.values()})) or '—'}. Budget: train.py's defaults "
+            f"(`--preset {b['preset']}`), {b['episodes']} {b['split']} episodes per task from seed "
+            f"{xarm_env.SPLIT_SEEDS[b['split']]:,}. Success in %; a group of training seeds is shown as its mean "
+            f"[95% t-interval over seeds] (per-seed values)")
+    md = [f"# {title}\n", made + "; '—': not run yet.\n"]
     res = {"budget": b, "cells_done": sorted(loaded), "groups": {}, "claims": []}
+
+    summary = {}  # {result: {mode: (ours, paper)}}: the README's rows, for the groups that have run
+
+    def note(label, mode, v, paper, extra=""):
+        if v is not None:
+            summary.setdefault(label, {})[mode] = (_fmt(v) + extra, f"{paper}")
 
     def section(title, header, rows, note=""):
         md.append(f"## {title}\n\n| " + " | ".join(header) + " |\n|" + "---|" * len(header))
@@ -420,6 +432,7 @@ def report(out, budget_name="default"):
         for f in (FEW_SHOT, 1.0):
             g = tables["table1"][(m, f)]
             res["groups"][f"table1/{m}@{f:g}"] = group(g)
+            note(f"Table 1, {'full data' if f == 1.0 else 'few-shot'}", m, group(g), PAPER["table1"][(m, f)])
             rows.append([m, f"{100 * f:g}%"] + [_fmt(group(g, task=t)) for t in tasks]
                         + [_fmt(group(g)), f"{PAPER['table1'][(m, f)]}"])
     section("Table 1: success, few-shot (10% of the demos) and full", ["mode", "demos"] + tasks + ["average", "paper"],
@@ -431,6 +444,7 @@ def report(out, budget_name="default"):
             first = tables["table1"][(m, 1.0)][:1]
             vals = [group(first, ("table2", f"{sev:g}", x)) for x in px] + [group(first, ("table2", f"{sev:g}"))]
             res["groups"][f"table2/{m}@{sev:g}"] = vals[-1]
+            note(f"Table 2 total, severity {sev:g}", m, vals[-1], PAPER["table2"][m]["total"] if sev == 1 else "")
             rows.append([m] + [_fmt(v) for v in vals]
                         + ([" / ".join(f"{PAPER['table2'][m][x]}" for x in px + ["total"])] if sev == 1 else []))
         section(f"Table 2: zero-shot robustness, severity {sev:g} (full data, training seed {b['seeds'][0]})",
@@ -438,16 +452,23 @@ def report(out, budget_name="default"):
                 f"{b['perturb_episodes']} episodes per task, mode and perturbation.")
     lawa = tables["table1"][("lawa", 1.0)]
     rows = [["unperturbed", _fmt(group(lawa)), "", f"{PAPER['table3']['unperturbed']}"]]
+    note("Table 3: unperturbed", "lawa", group(lawa), PAPER["table3"]["unperturbed"])
     for row in TABLE3_ROWS:  # each row's cost: unperturbed - row, paired on the same episodes
         c = paired_contrast(loaded, [(1, lawa, ("success",)), (-1, lawa, ("table3", row))], len(b["seeds"]))
         cost = ("—" if c is None else
                 f"{c['mean']:+.1f} [{c['ci95'][0]:+.1f}, {c['ci95'][1]:+.1f}], over {c['interval']}")
         rows.append([row, _fmt(group(lawa, ("table3", row))), cost, f"{PAPER['table3'].get(row, '')}"])
+        note(f"Table 3: {row}", "lawa", group(lawa, ("table3", row)), PAPER["table3"].get(row, ""),
+             "" if c is None else f"; cost {c['mean']:+.1f} [{c['ci95'][0]:+.1f}, {c['ci95'][1]:+.1f}]")
     section("Table 3: LAWA's latent state perturbed, or the expert's true future latents (oracle)",
             ["latent input", "LAWA", "cost (unperturbed - row)", "paper"], rows)
     t4 = tables["table4"]
     rows = [[m, f"{100 * f:g}%", _fmt(group(t4[(m, f, False)])), _fmt(group(t4[(m, f, True)])),
              f"{PAPER['table4_noego'][(m, f)]} / {PAPER['table1'][(m, f)]}"] for m in wam.MODES for f in (FEW_SHOT, 1.0)]
+    for m in wam.MODES:
+        for f in (FEW_SHOT, 1.0):
+            note(f"Table 4, {'full data' if f == 1.0 else 'few-shot'}, without ego", m, group(t4[(m, f, False)]),
+                 PAPER["table4_noego"][(m, f)])
     section("Table 4: egocentric pre-training", ["mode", "demos", "without ego", "with ego", "paper (without / with)"],
             rows)
     lat_path = os.path.join(cell_dir, "table5_latency.json")
@@ -466,7 +487,10 @@ def report(out, budget_name="default"):
         section("Table 5: latency per action chunk (this CPU)",
                 ["batch", "fast ms", "joint ms", "lawa ms", "LAWA/Joint", "LAWA/Fast"], rows)
     rows = []
-    for row, _, _ in TABLE6_ROWS:
+    for row, row_mode, _ in TABLE6_ROWS:
+        for i, f in enumerate((FEW_SHOT, 1.0)):
+            note(f"Table 6, {'full data' if f == 1.0 else 'few-shot'}: {row}", row_mode, group(tables["table6"][(row, f)]),
+                 PAPER["table6"][row][i])
         rows.append([row] + [_fmt(group(tables["table6"][(row, f)])) for f in (FEW_SHOT, 1.0)]
                     + [" / ".join(f"{v}" for v in PAPER["table6"][row])])
     section("Table 6: components (LA latent action, EP ego pre-training, auxiliary loss)",
@@ -475,6 +499,8 @@ def report(out, budget_name="default"):
     for m in ("fast", "lawa"):
         for f in DATA_SCALE:
             g = tables["table7"][(m, f)]
+            if f != 1.0:  # its 100% rows are Table 1's
+                note(f"Table 7, {100 * f:g}% of the demos", m, group(g), PAPER["table7"][(m, f)])
             rows.append([m, f"{100 * f:g}%"] + [_fmt(group(g, task=t)) for t in tasks] + [_fmt(group(g)),
                                                                                           f"{PAPER['table7'][(m, f)]}"])
     section("Table 7: shares of the demos (the paper's real-robot table: Gear, Battery, Block, Laboratory)",
@@ -482,6 +508,11 @@ def report(out, budget_name="default"):
             "`tower` (two transfers in a fixed order) stands for Block and Laboratory, `insert` for Gear and Battery.")
     rows = [[m, f"{100 * f:g}%"] + [_fmt(group(tables["figure5"][(m, f, e)])) for e in EGO_SCALE]
             for m in ("fast", "lawa") for f in (FEW_SHOT, 1.0)]
+    for m in ("fast", "lawa"):
+        for f in (FEW_SHOT, 1.0):
+            for e in EGO_SCALE[:-1]:  # 100% of the clips: Table 1's cells
+                note(f"Figure 5, {'full data' if f == 1.0 else 'few-shot'}, {100 * e:g}% of the clips", m,
+                     group(tables["figure5"][(m, f, e)]), PAPER["figure5"].get((m, e), "") if f == 1.0 else "")
     section("Figure 5: shares of the egocentric clips", ["mode", "demos"] + [f"{100 * e:g}% ego" for e in EGO_SCALE],
             rows, "The paper: LAWA 77.2 -> 80.8 from 10% to 100% (full data).")
     tiles = [loaded[tables["table1"][(m, 1.0)][0]].get("figure4") for m in ("fast", "lawa")
@@ -518,11 +549,50 @@ def report(out, budget_name="default"):
         md.append(f"Wall-clock of the study's jobs (`timing.json`, summed over every run of the command): "
                   f"{(tr + ev) / 3600:.2f} h, training {tr / 3600:.2f} h, evaluation {ev / 3600:.2f} h.\n")
     text = "\n".join(md) + "\n"
+    if readme:
+        write_readme_block(readme, _readme_block(f"**{title}.** {made}.", summary, res))
     files.write_text(os.path.join(out, "study.md"), text)
     files.write_json(os.path.join(out, "study.json"), res)
     _plot(out, res["groups"], tables, group)
     print(text)
     return res
+
+
+README_BEGIN = "<!-- study.py writes from here to its end marker: python experiments/study.py --report -->"
+README_END = "<!-- end of study.py's block -->"
+
+
+def _readme_block(header, summary, res):
+    """The README's part of the report: what has run, its groups and the paired orderings."""
+    lines = [header]
+    if "timing_h" in res:
+        t = res["timing_h"]
+        lines[0] += (f" Wall-clock of its jobs so far: {t['train'] + t['eval']:.2f} h (training {t['train']:.2f} h, "
+                     f"evaluation {t['eval']:.2f} h).")
+    lines += ["", "| result | " + " | ".join(wam.MODES) + " | paper (the row's modes) |",
+              "|---|" + "---|" * (len(wam.MODES) + 1)]
+    for label, by_mode in summary.items():
+        ours = [by_mode.get(m, ("", ""))[0] for m in wam.MODES]
+        paper = " / ".join(by_mode[m][1] or "—" for m in wam.MODES if m in by_mode)
+        lines.append(f"| {label} | " + " | ".join(ours) + f" | {paper} |")
+    run = [c for c in res["claims"] if "mean" in c]
+    if run:
+        lines += ["", f"The paper's orderings that have run ({len(run)} of {len(res['claims'])}; paired on the same "
+                  f"episodes, the rest in `results/study.md`):", "",
+                  "| table | claim | ours (points) | interval over | paper | verdict |", "|---|---|---|---|---|---|"]
+        lines += [f"| {c['table']} | {c['claim']} | {c['mean']:+.1f} [{c['ci95'][0]:+.1f}, {c['ci95'][1]:+.1f}] | "
+                  f"{c['interval']} | {'' if c['paper'] is None else format(c['paper'], '+.1f')} | "
+                  f"{word(c['ci95'])} |" for c in run]
+    return "\n".join(lines)
+
+
+def write_readme_block(path, block):
+    """Replace the text between README_BEGIN and README_END in `path` (both must be there, once each)."""
+    text = open(path).read()
+    if text.count(README_BEGIN) != 1 or text.count(README_END) != 1 or text.index(README_BEGIN) > text.index(README_END):
+        raise ValueError(f"{path} needs one study block: a line {README_BEGIN!r}, then one {README_END!r}")
+    head, rest = text.split(README_BEGIN)
+    files.write_text(path, head + README_BEGIN + "\n" + block + "\n" + README_END + rest.split(README_END, 1)[1])
 
 
 def _plot(out, groups, tables, group):
@@ -560,7 +630,14 @@ def main(argv=None):
     p.add_argument("--cells", default="", help="comma-separated cells of the plan to run (default: all; see --list)")
     p.add_argument("--list", action="store_true", help="print the plan's cells and what each one feeds, and exit")
     p.add_argument("--report", action="store_true", help="only write the report from the finished cells")
+    p.add_argument("--readme", default=None,
+                   help="README whose study block the report rewrites ('' for none; default: the repository's "
+                        "README.md when --budget default writes to the repository's results/)")
     a = p.parse_args(argv)
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    if a.readme is None:
+        a.readme = (os.path.join(root, "README.md") if a.budget == "default"
+                    and os.path.abspath(a.out) == os.path.join(root, "results") else "")
     try:
         if a.list:
             b = STUDY_BUDGETS[a.budget]
@@ -571,9 +648,9 @@ def main(argv=None):
             print("\n".join(f"{n}\t{', '.join(feeds[n])}\t{done(n)}" for n in cells))
             return 0
         if a.report:
-            report(a.out, a.budget)
+            report(a.out, a.budget, a.readme)
             return 0
-        return study(a.out, a.budget, a.data, [c for c in a.cells.split(",") if c])
+        return study(a.out, a.budget, a.data, [c for c in a.cells.split(",") if c], a.readme)
     except (FileNotFoundError, ValueError, RuntimeError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 1

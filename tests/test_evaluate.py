@@ -429,9 +429,21 @@ def test_study_report_table3_costs(tmp_path):
             "table3": {"gaussian": row(1), "shuffle": row(3), "oracle": row(4)}}
     os.makedirs(tmp_path / "cells")
     files.write_json(str(tmp_path / "cells" / "lawa_data1_seed0.json"), cell)
-    study.report(str(tmp_path), "tiny")
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# Top\n{study.README_BEGIN}\nstale\n{study.README_END}\n## Tests\n")
+    study.report(str(tmp_path), "tiny", readme=str(readme))
     md = (tmp_path / "study.md").read_text()
     assert "| gaussian | 25.0 | +50.0 [" in md and "| shuffle | 75.0 | +0.0 [" in md and "| oracle | 100.0 | -25.0 [" in md
+    # The README's block: only the groups that ran, the text around it kept.
+    text = readme.read_text()
+    assert text.startswith(f"# Top\n{study.README_BEGIN}\n") and text.endswith(f"{study.README_END}\n## Tests\n")
+    assert "stale" not in text and "| Table 3: gaussian |  |  | 25.0; cost +50.0 [" in text
+    assert "| Table 1, full data |  |  | 75.0 | 80.8 |" in text and "few-shot" not in text
+    assert "| Table 3 | unperturbed > gaussian | +50.0 [" in text and "lawa > fast" not in text
+    readme.write_text("# no block\n")
+    with pytest.raises(ValueError, match="needs one study block"):
+        study.report(str(tmp_path), "tiny", readme=str(readme))
+    assert readme.read_text() == "# no block\n"
 
 
 def test_study_runs_and_resumes(tiny_data, tmp_path):

@@ -27,6 +27,7 @@ import argparse
 import os
 import subprocess
 import sys
+import textwrap
 import time
 
 import numpy as np
@@ -569,6 +570,7 @@ def _readme_block(header, summary, res):
         t = res["timing_h"]
         lines[0] += (f" Wall-clock of its jobs so far: {t['train'] + t['eval']:.2f} h (training {t['train']:.2f} h, "
                      f"evaluation {t['eval']:.2f} h).")
+    lines = textwrap.wrap(lines[0], 100, break_on_hyphens=False)
     lines += ["", "| result | " + " | ".join(wam.MODES) + " | paper (the row's modes) |",
               "|---|" + "---|" * (len(wam.MODES) + 1)]
     for label, by_mode in summary.items():
@@ -577,8 +579,8 @@ def _readme_block(header, summary, res):
         lines.append(f"| {label} | " + " | ".join(ours) + f" | {paper} |")
     run = [c for c in res["claims"] if "mean" in c]
     if run:
-        lines += ["", f"The paper's orderings that have run ({len(run)} of {len(res['claims'])}; paired on the same "
-                  f"episodes, the rest in `results/study.md`):", "",
+        lines += [""] + textwrap.wrap(f"The paper's orderings that have run ({len(run)} of {len(res['claims'])}; "
+                                      f"paired on the same episodes, the rest in `results/study.md`):", 100) + ["",
                   "| table | claim | ours (points) | interval over | paper | verdict |", "|---|---|---|---|---|---|"]
         lines += [f"| {c['table']} | {c['claim']} | {c['mean']:+.1f} [{c['ci95'][0]:+.1f}, {c['ci95'][1]:+.1f}] | "
                   f"{c['interval']} | {'' if c['paper'] is None else format(c['paper'], '+.1f')} | "

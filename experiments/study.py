@@ -1,7 +1,7 @@
 """The study: every table and figure of the paper's experiments at CPU scale, numbered as
 the paper numbers them, at the README's defaults, on the test seeds (Experiments).
 
-  python experiments/study.py                  # the whole plan (about 22 h on 2 cores), resumable
+  python experiments/study.py                  # the whole plan (about 15 h on 2 cores), resumable
   python experiments/study.py --list           # its cells, and what each one feeds
   python experiments/study.py --cells lawa_data1_seed0,fast_data1_seed0    # a part of it
   python experiments/study.py --report         # the tables from the cells finished so far

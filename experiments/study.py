@@ -588,13 +588,19 @@ def _readme_block(header, summary, res):
     return "\n".join(lines)
 
 
-def write_readme_block(path, block):
-    """Replace the text between README_BEGIN and README_END in `path` (both must be there, once each)."""
+def _readme_parts(path):
+    """The text of `path` before and after its study block (one README_BEGIN, then one README_END)."""
     text = open(path).read()
     if text.count(README_BEGIN) != 1 or text.count(README_END) != 1 or text.index(README_BEGIN) > text.index(README_END):
         raise ValueError(f"{path} needs one study block: a line {README_BEGIN!r}, then one {README_END!r}")
     head, rest = text.split(README_BEGIN)
-    files.write_text(path, head + README_BEGIN + "\n" + block + "\n" + README_END + rest.split(README_END, 1)[1])
+    return head, rest.split(README_END, 1)[1]
+
+
+def write_readme_block(path, block):
+    """Replace the text between README_BEGIN and README_END in `path`."""
+    head, tail = _readme_parts(path)
+    files.write_text(path, head + README_BEGIN + "\n" + block + "\n" + README_END + tail)
 
 
 def _plot(out, groups, tables, group):
@@ -641,6 +647,8 @@ def main(argv=None):
         a.readme = (os.path.join(root, "README.md") if a.budget == "default"
                     and os.path.abspath(a.out) == os.path.join(root, "results") else "")
     try:
+        if a.readme and not a.list:
+            _readme_parts(a.readme)  # a README without the block fails now, not after hours of training
         if a.list:
             b = STUDY_BUDGETS[a.budget]
             cells, tables, evals = study_plan(b["seeds"], b["ablation_seeds"])

@@ -444,6 +444,9 @@ def test_study_report_table3_costs(tmp_path):
     with pytest.raises(ValueError, match="needs one study block"):
         study.report(str(tmp_path), "tiny", readme=str(readme))
     assert readme.read_text() == "# no block\n"
+    assert study.main(["--budget", "tiny", "--out", str(tmp_path), "--readme", str(readme)]) == 1  # before any job
+    assert study.main(["--budget", "tiny", "--out", str(tmp_path), "--readme", str(tmp_path / "none.md")]) == 1
+    assert not (tmp_path / "runs").exists()
 
 
 def test_study_runs_and_resumes(tiny_data, tmp_path):

@@ -419,7 +419,7 @@ def report(out, budget_name="default", readme=None):
 
     summary = {}  # {result: {mode: (ours, paper)}}: the README's rows, for the groups that have run
 
-    def note(label, mode, v, paper, extra=""):
+    def summarise(label, mode, v, paper, extra=""):
         if v is not None:
             summary.setdefault(label, {})[mode] = (_fmt(v) + extra, f"{paper}")
 
@@ -433,7 +433,7 @@ def report(out, budget_name="default", readme=None):
         for f in (FEW_SHOT, 1.0):
             g = tables["table1"][(m, f)]
             res["groups"][f"table1/{m}@{f:g}"] = group(g)
-            note(f"Table 1, {'full data' if f == 1.0 else 'few-shot'}", m, group(g), PAPER["table1"][(m, f)])
+            summarise(f"Table 1, {'full data' if f == 1.0 else 'few-shot'}", m, group(g), PAPER["table1"][(m, f)])
             rows.append([m, f"{100 * f:g}%"] + [_fmt(group(g, task=t)) for t in tasks]
                         + [_fmt(group(g)), f"{PAPER['table1'][(m, f)]}"])
     section("Table 1: success, few-shot (10% of the demos) and full", ["mode", "demos"] + tasks + ["average", "paper"],
@@ -445,7 +445,7 @@ def report(out, budget_name="default", readme=None):
             first = tables["table1"][(m, 1.0)][:1]
             vals = [group(first, ("table2", f"{sev:g}", x)) for x in px] + [group(first, ("table2", f"{sev:g}"))]
             res["groups"][f"table2/{m}@{sev:g}"] = vals[-1]
-            note(f"Table 2 total, severity {sev:g}", m, vals[-1], PAPER["table2"][m]["total"] if sev == 1 else "")
+            summarise(f"Table 2 total, severity {sev:g}", m, vals[-1], PAPER["table2"][m]["total"] if sev == 1 else "")
             rows.append([m] + [_fmt(v) for v in vals]
                         + ([" / ".join(f"{PAPER['table2'][m][x]}" for x in px + ["total"])] if sev == 1 else []))
         section(f"Table 2: zero-shot robustness, severity {sev:g} (full data, training seed {b['seeds'][0]})",
@@ -453,14 +453,14 @@ def report(out, budget_name="default", readme=None):
                 f"{b['perturb_episodes']} episodes per task, mode and perturbation.")
     lawa = tables["table1"][("lawa", 1.0)]
     rows = [["unperturbed", _fmt(group(lawa)), "", f"{PAPER['table3']['unperturbed']}"]]
-    note("Table 3: unperturbed", "lawa", group(lawa), PAPER["table3"]["unperturbed"])
+    summarise("Table 3: unperturbed", "lawa", group(lawa), PAPER["table3"]["unperturbed"])
     for row in TABLE3_ROWS:  # each row's cost: unperturbed - row, paired on the same episodes
         c = paired_contrast(loaded, [(1, lawa, ("success",)), (-1, lawa, ("table3", row))], len(b["seeds"]))
         cost = ("—" if c is None else
                 f"{c['mean']:+.1f} [{c['ci95'][0]:+.1f}, {c['ci95'][1]:+.1f}], over {c['interval']}")
         rows.append([row, _fmt(group(lawa, ("table3", row))), cost, f"{PAPER['table3'].get(row, '')}"])
-        note(f"Table 3: {row}", "lawa", group(lawa, ("table3", row)), PAPER["table3"].get(row, ""),
-             "" if c is None else f"; cost {c['mean']:+.1f} [{c['ci95'][0]:+.1f}, {c['ci95'][1]:+.1f}]")
+        summarise(f"Table 3: {row}", "lawa", group(lawa, ("table3", row)), PAPER["table3"].get(row, ""),
+                  "" if c is None else f"; cost {c['mean']:+.1f} [{c['ci95'][0]:+.1f}, {c['ci95'][1]:+.1f}]")
     section("Table 3: LAWA's latent state perturbed, or the expert's true future latents (oracle)",
             ["latent input", "LAWA", "cost (unperturbed - row)", "paper"], rows)
     t4 = tables["table4"]
@@ -468,8 +468,8 @@ def report(out, budget_name="default", readme=None):
              f"{PAPER['table4_noego'][(m, f)]} / {PAPER['table1'][(m, f)]}"] for m in wam.MODES for f in (FEW_SHOT, 1.0)]
     for m in wam.MODES:
         for f in (FEW_SHOT, 1.0):
-            note(f"Table 4, {'full data' if f == 1.0 else 'few-shot'}, without ego", m, group(t4[(m, f, False)]),
-                 PAPER["table4_noego"][(m, f)])
+            summarise(f"Table 4, {'full data' if f == 1.0 else 'few-shot'}, without ego", m, group(t4[(m, f, False)]),
+                      PAPER["table4_noego"][(m, f)])
     section("Table 4: egocentric pre-training", ["mode", "demos", "without ego", "with ego", "paper (without / with)"],
             rows)
     lat_path = os.path.join(cell_dir, "table5_latency.json")
@@ -490,8 +490,8 @@ def report(out, budget_name="default", readme=None):
     rows = []
     for row, row_mode, _ in TABLE6_ROWS:
         for i, f in enumerate((FEW_SHOT, 1.0)):
-            note(f"Table 6, {'full data' if f == 1.0 else 'few-shot'}: {row}", row_mode, group(tables["table6"][(row, f)]),
-                 PAPER["table6"][row][i])
+            summarise(f"Table 6, {'full data' if f == 1.0 else 'few-shot'}: {row}", row_mode,
+                      group(tables["table6"][(row, f)]), PAPER["table6"][row][i])
         rows.append([row] + [_fmt(group(tables["table6"][(row, f)])) for f in (FEW_SHOT, 1.0)]
                     + [" / ".join(f"{v}" for v in PAPER["table6"][row])])
     section("Table 6: components (LA latent action, EP ego pre-training, auxiliary loss)",
@@ -501,7 +501,7 @@ def report(out, budget_name="default", readme=None):
         for f in DATA_SCALE:
             g = tables["table7"][(m, f)]
             if f != 1.0:  # its 100% rows are Table 1's
-                note(f"Table 7, {100 * f:g}% of the demos", m, group(g), PAPER["table7"][(m, f)])
+                summarise(f"Table 7, {100 * f:g}% of the demos", m, group(g), PAPER["table7"][(m, f)])
             rows.append([m, f"{100 * f:g}%"] + [_fmt(group(g, task=t)) for t in tasks] + [_fmt(group(g)),
                                                                                           f"{PAPER['table7'][(m, f)]}"])
     section("Table 7: shares of the demos (the paper's real-robot table: Gear, Battery, Block, Laboratory)",
@@ -512,8 +512,8 @@ def report(out, budget_name="default", readme=None):
     for m in ("fast", "lawa"):
         for f in (FEW_SHOT, 1.0):
             for e in EGO_SCALE[:-1]:  # 100% of the clips: Table 1's cells
-                note(f"Figure 5, {'full data' if f == 1.0 else 'few-shot'}, {100 * e:g}% of the clips", m,
-                     group(tables["figure5"][(m, f, e)]), PAPER["figure5"].get((m, e), "") if f == 1.0 else "")
+                summarise(f"Figure 5, {'full data' if f == 1.0 else 'few-shot'}, {100 * e:g}% of the clips", m,
+                          group(tables["figure5"][(m, f, e)]), PAPER["figure5"].get((m, e), "") if f == 1.0 else "")
     section("Figure 5: shares of the egocentric clips", ["mode", "demos"] + [f"{100 * e:g}% ego" for e in EGO_SCALE],
             rows, "The paper: LAWA 77.2 -> 80.8 from 10% to 100% (full data).")
     tiles = [loaded[tables["table1"][(m, 1.0)][0]].get("figure4") for m in ("fast", "lawa")

@@ -32,7 +32,8 @@ import time
 
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # the repository root
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # the repository root
+sys.path.insert(0, ROOT)
 import evaluate  # noqa: E402  (after the path: run as python experiments/study.py)
 import files  # noqa: E402
 import stats  # noqa: E402
@@ -228,8 +229,7 @@ def outcomes(records, seed0, episodes):
 def _commit():
     """HEAD's short hash, "-dirty" if a tracked file outside results/ differs from it (the
     study itself rewrites results/timing.json and the cells while it runs)."""
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    git = lambda *a: subprocess.run(["git", *a], capture_output=True, text=True, check=True, cwd=root).stdout.strip()
+    git = lambda *a: subprocess.run(["git", *a], capture_output=True, text=True, check=True, cwd=ROOT).stdout.strip()
     try:
         dirty = git("status", "--porcelain", "--untracked-files=no", "--", ".", ":(exclude)results")
         return git("rev-parse", "--short", "HEAD") + ("-dirty" if dirty else "")
@@ -377,6 +377,11 @@ def _fmt(v):
             + " / ".join(f"{x:.1f}" for x in v["per_seed"]) + ")")
 
 
+def _contrast(c):
+    """A paired contrast as "+mean [+low, +high]" (points)."""
+    return f"{c['mean']:+.1f} [{c['ci95'][0]:+.1f}, {c['ci95'][1]:+.1f}]"
+
+
 def report(out, budget_name="default", readme=None):
     """study.md, study.json and study.png from the cells in <out>/cells (any subset of the plan);
     with `readme`, the summary of what has run also replaces that file's study block."""
@@ -457,10 +462,10 @@ def report(out, budget_name="default", readme=None):
     for row in TABLE3_ROWS:  # each row's cost: unperturbed - row, paired on the same episodes
         c = paired_contrast(loaded, [(1, lawa, ("success",)), (-1, lawa, ("table3", row))], len(b["seeds"]))
         cost = ("—" if c is None else
-                f"{c['mean']:+.1f} [{c['ci95'][0]:+.1f}, {c['ci95'][1]:+.1f}], over {c['interval']}")
+                f"{_contrast(c)}, over {c['interval']}")
         rows.append([row, _fmt(group(lawa, ("table3", row))), cost, f"{PAPER['table3'].get(row, '')}"])
         summarise(f"Table 3: {row}", "lawa", group(lawa, ("table3", row)), PAPER["table3"].get(row, ""),
-                  "" if c is None else f"; cost {c['mean']:+.1f} [{c['ci95'][0]:+.1f}, {c['ci95'][1]:+.1f}]")
+                  "" if c is None else f"; cost {_contrast(c)}")
     section("Table 3: LAWA's latent state perturbed, or the expert's true future latents (oracle)",
             ["latent input", "LAWA", "cost (unperturbed - row)", "paper"], rows)
     t4 = tables["table4"]
@@ -533,7 +538,7 @@ def report(out, budget_name="default", readme=None):
         if c is None:
             rows.append([table, claim, "—", "", "" if paper is None else f"{paper:+.1f}", "not run yet"])
         else:
-            rows.append([table, claim, f"{c['mean']:+.1f} [{c['ci95'][0]:+.1f}, {c['ci95'][1]:+.1f}]",
+            rows.append([table, claim, _contrast(c),
                          c["interval"], "" if paper is None else f"{paper:+.1f}", word(c["ci95"])])
     section("The paper's orderings, paired on the same episodes", ["table", "claim", "ours (points)", "interval over",
                                                                     "paper", "verdict"], rows,
@@ -565,12 +570,11 @@ README_END = "<!-- end of study.py's block -->"
 
 def _readme_block(header, summary, res):
     """The README's part of the report: what has run, its groups and the paired orderings."""
-    lines = [header]
     if "timing_h" in res:
         t = res["timing_h"]
-        lines[0] += (f" Wall-clock of its jobs so far: {t['train'] + t['eval']:.2f} h (training {t['train']:.2f} h, "
-                     f"evaluation {t['eval']:.2f} h).")
-    lines = textwrap.wrap(lines[0], 100, break_on_hyphens=False)
+        header += (f" Wall-clock of its jobs so far: {t['train'] + t['eval']:.2f} h (training {t['train']:.2f} h, "
+                   f"evaluation {t['eval']:.2f} h).")
+    lines = textwrap.wrap(header, 100, break_on_hyphens=False)
     lines += ["", "| result | " + " | ".join(wam.MODES) + " | paper (the row's modes) |",
               "|---|" + "---|" * (len(wam.MODES) + 1)]
     for label, by_mode in summary.items():
@@ -582,7 +586,7 @@ def _readme_block(header, summary, res):
         lines += [""] + textwrap.wrap(f"The paper's orderings that have run ({len(run)} of {len(res['claims'])}; "
                                       f"paired on the same episodes, the rest in `results/study.md`):", 100) + ["",
                   "| table | claim | ours (points) | interval over | paper | verdict |", "|---|---|---|---|---|---|"]
-        lines += [f"| {c['table']} | {c['claim']} | {c['mean']:+.1f} [{c['ci95'][0]:+.1f}, {c['ci95'][1]:+.1f}] | "
+        lines += [f"| {c['table']} | {c['claim']} | {_contrast(c)} | "
                   f"{c['interval']} | {'' if c['paper'] is None else format(c['paper'], '+.1f')} | "
                   f"{word(c['ci95'])} |" for c in run]
     return "\n".join(lines)
@@ -642,10 +646,9 @@ def main(argv=None):
                    help="README whose study block the report rewrites ('' for none; default: the repository's "
                         "README.md when --budget default writes to the repository's results/)")
     a = p.parse_args(argv)
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     if a.readme is None:
-        a.readme = (os.path.join(root, "README.md") if a.budget == "default"
-                    and os.path.abspath(a.out) == os.path.join(root, "results") else "")
+        a.readme = (os.path.join(ROOT, "README.md") if a.budget == "default"
+                    and os.path.abspath(a.out) == os.path.join(ROOT, "results") else "")
     try:
         if a.readme and not a.list:
             _readme_parts(a.readme)  # a README without the block fails now, not after hours of training

@@ -377,6 +377,10 @@ def _fmt(v):
             + " / ".join(f"{x:.1f}" for x in v["per_seed"]) + ")")
 
 
+def _arm(f):
+    return "full data" if f == 1.0 else "few-shot"
+
+
 def _contrast(c):
     """A paired contrast as "+mean [+low, +high]" (points)."""
     return f"{c['mean']:+.1f} [{c['ci95'][0]:+.1f}, {c['ci95'][1]:+.1f}]"
@@ -438,7 +442,7 @@ def report(out, budget_name="default", readme=None):
         for f in (FEW_SHOT, 1.0):
             g = tables["table1"][(m, f)]
             res["groups"][f"table1/{m}@{f:g}"] = group(g)
-            summarise(f"Table 1, {'full data' if f == 1.0 else 'few-shot'}", m, group(g), PAPER["table1"][(m, f)])
+            summarise(f"Table 1, {_arm(f)}", m, group(g), PAPER["table1"][(m, f)])
             rows.append([m, f"{100 * f:g}%"] + [_fmt(group(g, task=t)) for t in tasks]
                         + [_fmt(group(g)), f"{PAPER['table1'][(m, f)]}"])
     section("Table 1: success, few-shot (10% of the demos) and full", ["mode", "demos"] + tasks + ["average", "paper"],
@@ -473,7 +477,7 @@ def report(out, budget_name="default", readme=None):
              f"{PAPER['table4_noego'][(m, f)]} / {PAPER['table1'][(m, f)]}"] for m in wam.MODES for f in (FEW_SHOT, 1.0)]
     for m in wam.MODES:
         for f in (FEW_SHOT, 1.0):
-            summarise(f"Table 4, {'full data' if f == 1.0 else 'few-shot'}, without ego", m, group(t4[(m, f, False)]),
+            summarise(f"Table 4, {_arm(f)}, without ego", m, group(t4[(m, f, False)]),
                       PAPER["table4_noego"][(m, f)])
     section("Table 4: egocentric pre-training", ["mode", "demos", "without ego", "with ego", "paper (without / with)"],
             rows)
@@ -495,7 +499,7 @@ def report(out, budget_name="default", readme=None):
     rows = []
     for row, row_mode, _ in TABLE6_ROWS:
         for i, f in enumerate((FEW_SHOT, 1.0)):
-            summarise(f"Table 6, {'full data' if f == 1.0 else 'few-shot'}: {row}", row_mode,
+            summarise(f"Table 6, {_arm(f)}: {row}", row_mode,
                       group(tables["table6"][(row, f)]), PAPER["table6"][row][i])
         rows.append([row] + [_fmt(group(tables["table6"][(row, f)])) for f in (FEW_SHOT, 1.0)]
                     + [" / ".join(f"{v}" for v in PAPER["table6"][row])])
@@ -517,7 +521,7 @@ def report(out, budget_name="default", readme=None):
     for m in ("fast", "lawa"):
         for f in (FEW_SHOT, 1.0):
             for e in EGO_SCALE[:-1]:  # 100% of the clips: Table 1's cells
-                summarise(f"Figure 5, {'full data' if f == 1.0 else 'few-shot'}, {100 * e:g}% of the clips", m,
+                summarise(f"Figure 5, {_arm(f)}, {100 * e:g}% of the clips", m,
                           group(tables["figure5"][(m, f, e)]), PAPER["figure5"].get((m, e), "") if f == 1.0 else "")
     section("Figure 5: shares of the egocentric clips", ["mode", "demos"] + [f"{100 * e:g}% ego" for e in EGO_SCALE],
             rows, "The paper: LAWA 77.2 -> 80.8 from 10% to 100% (full data).")

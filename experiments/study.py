@@ -296,8 +296,10 @@ def paired_contrast(loaded, terms, seeds):
     """A claim's contrast sum_k w_k * success_k (points), each term (w, group, path) a cell
     group (one cell per training seed) read along `path`, paired on the same episodes.
     Over two or more seeds: the seed-level t-interval of the per-seed values; for one, a
-    paired bootstrap over its episodes. None until every term's cell of some seed exists."""
-    per_seed, one = [], None
+    paired bootstrap over its episodes. Each seed's own episode bootstrap rides along
+    ("per_seed_ci95"), so a reader sees where one seed disagrees with the others.
+    None until every term's cell of some seed exists."""
+    per_seed, per_seed_ci = [], []
     for s in range(seeds):
         cols = []
         for w, group, path in terms:
@@ -315,13 +317,15 @@ def paired_contrast(loaded, terms, seeds):
             raise ValueError(f"a claim's cells are not on the same episodes: {[g[s] for _, g, _ in terms]}")
         d = 100.0 * np.array([sum(w * c[k] for w, c in cols) for k in keys], float)
         per_seed.append(float(d.mean()))
-        one = (d, [k[-2] for k in keys])  # the episodes' contrasts and their tasks
+        boot = stats.bootstrap_mean(d, [k[-2] for k in keys])  # resampled within each task
+        per_seed_ci.append([float(x) for x in np.percentile(boot, [2.5, 97.5])])
     if not per_seed:
         return None
     if len(per_seed) == 1:
-        ci = [float(x) for x in np.percentile(stats.bootstrap_mean(*one), [2.5, 97.5])]
-        return {"mean": per_seed[0], "ci95": ci, "per_seed": per_seed, "interval": "episodes (one seed)"}
-    return {**stats.seed_interval(per_seed), "interval": f"training seeds ({len(per_seed)})"}
+        return {"mean": per_seed[0], "ci95": per_seed_ci[0], "per_seed": per_seed, "per_seed_ci95": per_seed_ci,
+                "interval": "episodes (one seed)"}
+    return {**stats.seed_interval(per_seed), "per_seed_ci95": per_seed_ci,
+            "interval": f"training seeds ({len(per_seed)})"}
 
 
 def word(ci):
@@ -540,15 +544,17 @@ def report(out, budget_name="default", readme=None):
         c = paired_contrast(loaded, terms, len(b["seeds"]))
         res["claims"].append({"table": table, "claim": claim, "paper": paper, **(c or {})})
         if c is None:
-            rows.append([table, claim, "—", "", "" if paper is None else f"{paper:+.1f}", "not run yet"])
+            rows.append([table, claim, "—", "", "", "" if paper is None else f"{paper:+.1f}", "not run yet"])
         else:
-            rows.append([table, claim, _contrast(c),
-                         c["interval"], "" if paper is None else f"{paper:+.1f}", word(c["ci95"])])
+            each = "; ".join(_contrast({"mean": m, "ci95": ci}) for m, ci in zip(c["per_seed"], c["per_seed_ci95"]))
+            rows.append([table, claim, _contrast(c), c["interval"], each if len(c["per_seed"]) > 1 else "",
+                         "" if paper is None else f"{paper:+.1f}", word(c["ci95"])])
     section("The paper's orderings, paired on the same episodes", ["table", "claim", "ours (points)", "interval over",
-                                                                    "paper", "verdict"], rows,
+                                                                    "each seed (episodes)", "paper", "verdict"], rows,
             "A claim is its contrast in points of success (A - B; Table 4's 'more than': a difference of the two "
             "differences), on the same test episodes: over two or more training seeds a 95% t-interval of the "
             "per-seed contrasts, for one seed a 95% paired bootstrap over episodes (resampled within each task). "
+            "'Each seed' gives every training seed's own contrast with that paired bootstrap, in seed order. "
             "Reproduced: the interval lies above 0; not reproduced: below 0; unsettled: it includes 0.")
     timing_path = os.path.join(out, "timing.json")
     if os.path.exists(timing_path):

@@ -408,6 +408,10 @@ def test_study_claims_known_answers():
     assert c["per_seed"] == [10, 20, 30] and c["mean"] == pytest.approx(20)
     assert c["ci95"] == pytest.approx([20 - 4.303 * 10 / 3 ** 0.5, 20 + 4.303 * 10 / 3 ** 0.5])
     assert study.word(c["ci95"]) == "unsettled" and c["interval"] == "training seeds (3)"
+    # Each seed's own episode bootstrap: seed 0's contrast is +1 on one of ten episodes, so its
+    # resampled means run from 0 to well above 10 points; the interval must bracket +10.
+    lo, hi = c["per_seed_ci95"][0]
+    assert lo == 0 and 10 < hi <= 40 and len(c["per_seed_ci95"]) == 3
     # A seed whose cells are not all done is left out; no seed at all: None.
     del loaded["B2"]
     assert study.paired_contrast(loaded, [(1, ["A0", "A1", "A2"], S), (-1, ["B0", "B1", "B2"], S)], 3)["per_seed"] == [10, 20]

@@ -436,6 +436,15 @@ def report(out, budget_name="default", readme=None):
         if v is not None:
             summary.setdefault(label, {})[mode] = (_fmt(v) + extra, f"{paper}")
 
+    contrasts = {}
+
+    def contrast(terms):
+        """paired_contrast once per set of terms: Table 3's costs are also two of the claims."""
+        key = repr(terms)
+        if key not in contrasts:
+            contrasts[key] = paired_contrast(loaded, terms, len(b["seeds"]))
+        return contrasts[key]
+
     def section(title, header, rows, note=""):
         md.append(f"## {title}\n\n| " + " | ".join(header) + " |\n|" + "---|" * len(header))
         md.extend("| " + " | ".join(r) + " |" for r in rows)
@@ -468,7 +477,7 @@ def report(out, budget_name="default", readme=None):
     rows = [["unperturbed", _fmt(group(lawa)), "", f"{PAPER['table3']['unperturbed']}"]]
     summarise("Table 3: unperturbed", "lawa", group(lawa), PAPER["table3"]["unperturbed"])
     for row in TABLE3_ROWS:  # each row's cost: unperturbed - row, paired on the same episodes
-        c = paired_contrast(loaded, [(1, lawa, ("success",)), (-1, lawa, ("table3", row))], len(b["seeds"]))
+        c = contrast([(1, lawa, ("success",)), (-1, lawa, ("table3", row))])
         cost = ("—" if c is None else
                 f"{_contrast(c)}, over {c['interval']}")
         rows.append([row, _fmt(group(lawa, ("table3", row))), cost, f"{PAPER['table3'].get(row, '')}"])
@@ -541,7 +550,7 @@ def report(out, budget_name="default", readme=None):
     rows = []
     order = [f"Table {i}" for i in range(1, 8)] + ["Figure 4", "Figure 5"]
     for table, claim, terms, paper in sorted(claims(tables), key=lambda c: order.index(c[0])):
-        c = paired_contrast(loaded, terms, len(b["seeds"]))
+        c = contrast(terms)
         res["claims"].append({"table": table, "claim": claim, "paper": paper, **(c or {})})
         if c is None:
             rows.append([table, claim, "—", "", "", "" if paper is None else f"{paper:+.1f}", "not run yet"])

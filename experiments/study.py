@@ -421,13 +421,15 @@ def report(out, budget_name="default", readme=None):
         return stats.seed_interval(vals) if vals else None
 
     title = f"The study (benchmark v{next(iter(versions), xarm_env.BENCHMARK_VERSION)}, {b['split']} seeds)"
-    made = (f"Made by `python experiments/study.py{'' if budget_name == 'default' else ' --budget ' + budget_name}` "
-            f"from {len(loaded)} of the plan's {len(cells)} cells, at commit(s) "
-            f"{', '.join(sorted({c['commit'] for c in loaded.values()})) or '—'}. Budget: train.py's defaults "
-            f"(`--preset {b['preset']}`), {b['episodes']} {b['split']} episodes per task from seed "
-            f"{xarm_env.SPLIT_SEEDS[b['split']]:,}. Success in %; a group of training seeds is shown as its mean "
-            f"[95% t-interval over seeds] (per-seed values)")
-    md = [f"# {title}\n", made + "; '—': not run yet.\n"]
+    commits = sorted({c["commit"] for c in loaded.values()})
+
+    def made(at):
+        return (f"Made by `python experiments/study.py{'' if budget_name == 'default' else ' --budget ' + budget_name}` "
+                f"from {len(loaded)} of the plan's {len(cells)} cells, at {at}. Budget: train.py's defaults "
+                f"(`--preset {b['preset']}`), {b['episodes']} {b['split']} episodes per task from seed "
+                f"{xarm_env.SPLIT_SEEDS[b['split']]:,}. Success in %; a group of training seeds is shown as its mean "
+                f"[95% t-interval over seeds] (per-seed values)")
+    md = [f"# {title}\n", made("commit(s) " + (", ".join(commits) or "—")) + "; '—': not run yet.\n"]
     res = {"budget": b, "cells_done": sorted(loaded), "groups": {}, "claims": []}
 
     summary = {}  # {result: {mode: (ours, paper)}}: the README's rows, for the groups that have run
@@ -575,7 +577,7 @@ def report(out, budget_name="default", readme=None):
                   f"{(tr + ev) / 3600:.2f} h, training {tr / 3600:.2f} h, evaluation {ev / 3600:.2f} h.\n")
     text = "\n".join(md) + "\n"
     if readme:
-        write_readme_block(readme, _readme_block(f"**{title}.** {made}.", summary, res))
+        write_readme_block(readme, _readme_block(f"**{title}.** {made(f'{len(commits)} commit(s), listed in `{os.path.basename(os.path.normpath(out))}/study.md`')}.", summary, res))
     files.write_text(os.path.join(out, "study.md"), text)
     files.write_json(os.path.join(out, "study.json"), res)
     _plot(out, res["groups"], tables, group)

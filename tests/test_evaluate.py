@@ -442,6 +442,7 @@ def test_study_report_table3_costs(tmp_path):
     text = readme.read_text()
     assert text.startswith(f"# Top\n{study.README_BEGIN}\n") and text.endswith(f"{study.README_END}\n## Tests\n")
     assert "stale" not in text and "| Table 3: gaussian |  |  | 25.0; cost +50.0 [" in text
+    assert f"cells, at 1 commit(s), listed in `{tmp_path.name}/study.md`." in text and "at commit(s) c." in md  # the hashes: study.md only
     assert "| Table 1, full data |  |  | 75.0 | 80.8 |" in text and "few-shot" not in text
     assert "| Table 3 | unperturbed > gaussian | +50.0 [" in text and "lawa > fast" not in text
     readme.write_text("# no block\n")

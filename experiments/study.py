@@ -82,7 +82,9 @@ PAPER = {
                "+LA+EP+Mask": (65.6, 80.8)},
     "table7": {("fast", 0.25): 8.8, ("lawa", 0.25): 40.0, ("fast", 0.5): 20.0, ("lawa", 0.5): 56.3,
                ("fast", 1.0): 33.8, ("lawa", 1.0): 67.5},
-    "figure5": {("lawa", 0.1): 77.2, ("lawa", 1.0): 80.8},
+    # Figure 5 at 10% of the clips, from its text (100% is Table 1): LAWA 77.2 full and 61.6 few-shot;
+    # Fast-WAM's are Table 1's less the gains the text gives it, 1.0 (full) and 1.1 (few-shot).
+    "figure5": {("lawa", 1.0): 77.2, ("lawa", FEW_SHOT): 61.6, ("fast", 1.0): 75.3, ("fast", FEW_SHOT): 54.9},
 }
 
 
@@ -361,9 +363,13 @@ def claims(tables):
         for a, b in (("+LA", "none"), ("+LA+EP", "+LA"), ("+LA+EP+Mask", "+LA+EP"), ("+LA+EP+Mask", "+LA+EP+Flow")):
             out.append(("Table 6", f"{a} > {b}, {label}", [(1, t6[(a, f)], S), (-1, t6[(b, f)], S)],
                         PAPER["table6"][a][col] - PAPER["table6"][b][col]))
+        scale_gain = lambda m: PAPER["table1"][(m, f)] - PAPER["figure5"][(m, f)]
         out.append(("Figure 5", f"lawa, 100% > 10% of the ego clips, {label}",
-                    [(1, f5[("lawa", f, 1.0)], S), (-1, f5[("lawa", f, 0.1)], S)],
-                    PAPER["figure5"][("lawa", 1.0)] - PAPER["figure5"][("lawa", 0.1)] if f == 1.0 else None))
+                    [(1, f5[("lawa", f, 1.0)], S), (-1, f5[("lawa", f, 0.1)], S)], scale_gain("lawa")))
+        out.append(("Figure 5", f"lawa gains more than fast from 10% to 100% of the ego clips, {label}",
+                    [(1, f5[("lawa", f, 1.0)], S), (-1, f5[("lawa", f, 0.1)], S),
+                     (-1, f5[("fast", f, 1.0)], S), (1, f5[("fast", f, 0.1)], S)],
+                    scale_gain("lawa") - scale_gain("fast")))
     for f in DATA_SCALE:
         out.append(("Table 7", f"lawa > fast, {100 * f:g}% of the demos",
                     [(1, t7[("lawa", f)], S), (-1, t7[("fast", f)], S)],
@@ -537,9 +543,10 @@ def report(out, budget_name="default", readme=None):
         for f in (FEW_SHOT, 1.0):
             for e in EGO_SCALE[:-1]:  # 100% of the clips: Table 1's cells
                 summarise(f"Figure 5, {_arm(f)}, {100 * e:g}% of the clips", m,
-                          group(tables["figure5"][(m, f, e)]), PAPER["figure5"].get((m, e), "") if f == 1.0 else "")
+                          group(tables["figure5"][(m, f, e)]), PAPER["figure5"][(m, f)] if e == 0.1 else "")
     section("Figure 5: shares of the egocentric clips", ["mode", "demos"] + [f"{100 * e:g}% ego" for e in EGO_SCALE],
-            rows, "The paper: LAWA 77.2 -> 80.8 from 10% to 100% (full data).")
+            rows, "The paper, from 10% to 100% of the clips: LAWA 77.2 -> 80.8 (full data) and 61.6 -> 65.6 "
+                  "(few-shot); Fast-WAM gains 1.0 and 1.1.")
     tiles = [loaded[tables["table1"][(m, 1.0)][0]].get("figure4") for m in ("fast", "lawa")
              if tables["table1"][(m, 1.0)][0] in loaded]
     tiles = [t for t in tiles if t]

@@ -379,6 +379,12 @@ def test_study_plan_covers_the_papers_comparisons():
     assert {n for n, e in evals.items() if "table2" in e} == {tables["table1"][(m, 1.0)][0] for m in wam.MODES}
     assert {n for n, e in evals.items() if "table3" in e} == set(tables["table1"][("lawa", 1.0)])
     assert {n for n, e in evals.items() if "figure4" in e} == {"fast_data1_seed0", "lawa_data1_seed0"}
+    # Figure 5's orderings carry the paper's text: LAWA +3.6 (full) and +4.0 (few-shot) from 10% to
+    # 100% of the clips, Fast-WAM +1.0 and +1.1.
+    f5 = {claim: paper for table, claim, _, paper in study.claims(tables) if table == "Figure 5"}
+    assert f5["lawa, 100% > 10% of the ego clips, full"] == pytest.approx(3.6)
+    assert f5["lawa, 100% > 10% of the ego clips, few-shot"] == pytest.approx(4.0)
+    assert f5["lawa gains more than fast from 10% to 100% of the ego clips, few-shot"] == pytest.approx(2.9)
     pre = study._pretraining_jobs(cells)
     assert {"tokenizer", "tokenizer_noego_none", "tokenizer_flow_grad1", "tokenizer_grad1", "tokenizer_ego0.1",
             "video_ego0.5"} <= set(pre)

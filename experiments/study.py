@@ -438,7 +438,9 @@ def report(out, budget_name="default", readme=None):
     md = [f"# {title}\n", made("commit(s) " + (", ".join(commits) or "—")) + "; '—': not run yet.\n"]
     res = {"budget": b, "cells_done": sorted(loaded), "groups": {}, "claims": []}
 
-    summary = {}  # {result: {mode: (ours, paper)}}: the README's rows, for the groups that have run
+    # {result: {mode: (ours, paper)}}: the README's rows, for the groups that have run: those of the
+    # tables trained over every seed (1 and 3); the one-seed tables' rows are study.md's only.
+    summary = {}
 
     def summarise(label, mode, v, paper, extra=""):
         if v is not None:
@@ -475,7 +477,6 @@ def report(out, budget_name="default", readme=None):
             first = tables["table1"][(m, 1.0)][:1]
             vals = [group(first, ("table2", f"{sev:g}", x)) for x in px] + [group(first, ("table2", f"{sev:g}"))]
             res["groups"][f"table2/{m}@{sev:g}"] = vals[-1]
-            summarise(f"Table 2 total, severity {sev:g}", m, vals[-1], PAPER["table2"][m]["total"] if sev == 1 else "")
             rows.append([m] + [_fmt(v) for v in vals]
                         + ([" / ".join(f"{PAPER['table2'][m][x]}" for x in px + ["total"])] if sev == 1 else []))
         section(f"Table 2: zero-shot robustness, severity {sev:g} (full data, training seed {b['seeds'][0]})",
@@ -496,10 +497,6 @@ def report(out, budget_name="default", readme=None):
     t4 = tables["table4"]
     rows = [[m, f"{100 * f:g}%", _fmt(group(t4[(m, f, False)])), _fmt(group(t4[(m, f, True)])),
              f"{PAPER['table4_noego'][(m, f)]} / {PAPER['table1'][(m, f)]}"] for m in wam.MODES for f in (FEW_SHOT, 1.0)]
-    for m in wam.MODES:
-        for f in (FEW_SHOT, 1.0):
-            summarise(f"Table 4, {_arm(f)}, without ego", m, group(t4[(m, f, False)]),
-                      PAPER["table4_noego"][(m, f)])
     section("Table 4: egocentric pre-training", ["mode", "demos", "without ego", "with ego", "paper (without / with)"],
             rows)
     lat_path = os.path.join(cell_dir, "table5_latency.json")
@@ -518,10 +515,7 @@ def report(out, budget_name="default", readme=None):
         section("Table 5: latency per action chunk (this CPU)",
                 ["batch", "fast ms", "joint ms", "lawa ms", "LAWA/Joint", "LAWA/Fast"], rows)
     rows = []
-    for row, row_mode, _ in TABLE6_ROWS:
-        for i, f in enumerate((FEW_SHOT, 1.0)):
-            summarise(f"Table 6, {_arm(f)}: {row}", row_mode,
-                      group(tables["table6"][(row, f)]), PAPER["table6"][row][i])
+    for row, _, _ in TABLE6_ROWS:
         rows.append([row] + [_fmt(group(tables["table6"][(row, f)])) for f in (FEW_SHOT, 1.0)]
                     + [" / ".join(f"{v}" for v in PAPER["table6"][row])])
     section("Table 6: components (LA latent action, EP ego pre-training, auxiliary loss)",
@@ -530,8 +524,6 @@ def report(out, budget_name="default", readme=None):
     for m in ("fast", "lawa"):
         for f in DATA_SCALE:
             g = tables["table7"][(m, f)]
-            if f != 1.0:  # its 100% rows are Table 1's
-                summarise(f"Table 7, {100 * f:g}% of the demos", m, group(g), PAPER["table7"][(m, f)])
             rows.append([m, f"{100 * f:g}%"] + [_fmt(group(g, task=t)) for t in tasks] + [_fmt(group(g)),
                                                                                           f"{PAPER['table7'][(m, f)]}"])
     section("Table 7: shares of the demos (the paper's real-robot table: Gear, Battery, Block, Laboratory)",
@@ -539,11 +531,6 @@ def report(out, budget_name="default", readme=None):
             "`tower` (two transfers in a fixed order) stands for Block and Laboratory, `insert` for Gear and Battery.")
     rows = [[m, f"{100 * f:g}%"] + [_fmt(group(tables["figure5"][(m, f, e)])) for e in EGO_SCALE]
             for m in ("fast", "lawa") for f in (FEW_SHOT, 1.0)]
-    for m in ("fast", "lawa"):
-        for f in (FEW_SHOT, 1.0):
-            for e in EGO_SCALE[:-1]:  # 100% of the clips: Table 1's cells
-                summarise(f"Figure 5, {_arm(f)}, {100 * e:g}% of the clips", m,
-                          group(tables["figure5"][(m, f, e)]), PAPER["figure5"][(m, f)] if e == 0.1 else "")
     section("Figure 5: shares of the egocentric clips", ["mode", "demos"] + [f"{100 * e:g}% ego" for e in EGO_SCALE],
             rows, "The paper, from 10% to 100% of the clips: LAWA 77.2 -> 80.8 (full data) and 61.6 -> 65.6 "
                   "(few-shot); Fast-WAM gains 1.0 and 1.1.")
@@ -603,8 +590,10 @@ def _readme_block(header, summary, res):
         header += (f" Wall-clock of its jobs so far: {t['train'] + t['eval']:.2f} h (training {t['train']:.2f} h, "
                    f"evaluation {t['eval']:.2f} h).")
     lines = textwrap.wrap(header, 100, break_on_hyphens=False)
-    lines += ["", "| result | " + " | ".join(wam.MODES) + " | paper (the row's modes) |",
-              "|---|" + "---|" * (len(wam.MODES) + 1)]
+    if summary:
+        lines += ["", "The tables trained over every seed (the others' rows: study.md):", "",
+                  "| result | " + " | ".join(wam.MODES) + " | paper (the row's modes) |",
+                  "|---|" + "---|" * (len(wam.MODES) + 1)]
     for label, by_mode in summary.items():
         ours = [by_mode.get(m, ("", ""))[0] for m in wam.MODES]
         paper = " / ".join(by_mode[m][1] or "—" for m in wam.MODES if m in by_mode)

@@ -439,6 +439,8 @@ def test_study_report_table3_costs(tmp_path):
             "table3": {"gaussian": row(1), "shuffle": row(3), "oracle": row(4)}}
     os.makedirs(tmp_path / "cells")
     files.write_json(str(tmp_path / "cells" / "lawa_data1_seed0.json"), cell)
+    files.write_json(str(tmp_path / "cells" / "lawa_data1_seed0_noego.json"),  # a one-seed table's (Table 4's) cell
+                     {"benchmark_version": xarm_env.BENCHMARK_VERSION, "commit": "c", "success": row(2)})
     readme = tmp_path / "README.md"
     readme.write_text(f"# Top\n{study.README_BEGIN}\nstale\n{study.README_END}\n## Tests\n")
     study.report(str(tmp_path), "tiny", readme=str(readme))
@@ -450,6 +452,9 @@ def test_study_report_table3_costs(tmp_path):
     assert "stale" not in text and "| Table 3: gaussian |  |  | 25.0; cost +50.0 [" in text
     assert f"cells, at 1 commit(s), listed in `{tmp_path.name}/study.md`." in text and "at commit(s) c." in md  # the hashes: study.md only
     assert "| Table 1, full data |  |  | 75.0 | 80.8 |" in text and "few-shot" not in text
+    # A one-seed table's row is study.md's only; its paired ordering is the README's too.
+    assert "| lawa | 100% | 50.0 | 75.0 |" in md and "without ego |" not in text
+    assert "| Table 4 | ego helps lawa, full | +25.0 [" in text
     assert "| Table 3 | unperturbed > gaussian | +50.0 [" in text and "lawa > fast" not in text
     readme.write_text("# no block\n")
     with pytest.raises(ValueError, match="needs one study block"):

@@ -571,7 +571,8 @@ def report(out, budget_name="default", readme=None):
                   f"{(tr + ev) / 3600:.2f} h, training {tr / 3600:.2f} h, evaluation {ev / 3600:.2f} h.\n")
     text = "\n".join(md) + "\n"
     if readme:
-        write_readme_block(readme, _readme_block(f"**{title}.** {made(f'{len(commits)} commit(s), listed in `{os.path.basename(os.path.normpath(out))}/study.md`')}.", summary, res))
+        listed = f"{len(commits)} commit(s), listed in `{os.path.basename(os.path.normpath(out))}/study.md`"
+        write_readme_block(readme, _readme_block(f"**{title}.** {made(listed)}.", summary, res))
     files.write_text(os.path.join(out, "study.md"), text)
     files.write_json(os.path.join(out, "study.json"), res)
     _plot(out, res["groups"], tables, group)

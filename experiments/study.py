@@ -601,8 +601,9 @@ def _readme_block(header, summary, res):
         lines.append(f"| {label} | " + " | ".join(ours) + f" | {paper} |")
     run = [c for c in res["claims"] if "mean" in c]
     if run:
+        rest = "" if len(run) == len(res["claims"]) else ", the rest in `results/study.md`"
         lines += [""] + textwrap.wrap(f"The paper's orderings that have run ({len(run)} of {len(res['claims'])}; "
-                                      f"paired on the same episodes, the rest in `results/study.md`):", 100) + ["",
+                                      f"paired on the same episodes{rest}):", 100) + ["",
                   "| table | claim | ours (points) | interval over | paper | verdict |", "|---|---|---|---|---|---|"]
         lines += [f"| {c['table']} | {c['claim']} | {_contrast(c)} | "
                   f"{c['interval']} | {'' if c['paper'] is None else format(c['paper'], '+.1f')} | "

@@ -588,7 +588,7 @@ def _readme_block(header, summary, res):
     """The README's part of the report: what has run, its groups and the paired orderings."""
     if "timing_h" in res:
         t = res["timing_h"]
-        header += (f" Wall-clock of its jobs so far: {t['train'] + t['eval']:.2f} h (training {t['train']:.2f} h, "
+        header += (f" Wall-clock of its jobs: {t['train'] + t['eval']:.2f} h (training {t['train']:.2f} h, "
                    f"evaluation {t['eval']:.2f} h).")
     lines = textwrap.wrap(header, 100, break_on_hyphens=False)
     if summary:

@@ -54,22 +54,19 @@ ROW_BLOCK = 4
 
 def _env_command(envs, options, slot, cmd):
     """(task, "reset", seed), (task, "step", action) or (task, "future", (horizon, stride))
-    for the env of (slot, task), made on first use and kept in `envs`. ("reset+expert",
-    seed) also starts a scripted expert that shadows the episode, for "future" (Table 3's
-    oracle); plain episodes carry none -> what the rollout loop reads."""
+    for the env of (slot, task), made on first use and kept in `envs` -> what the rollout
+    loop reads. "future" is Table 3's oracle look-ahead: an expert built from the live
+    scene (`Expert.from_scene`: nothing carried over from earlier steps), run noise-free."""
     task, kind, arg = cmd
     if (slot, task) not in envs:
-        envs[slot, task] = [xarm_env.make_env(task, masks=False, **options), None]
-    env, expert = envs[slot, task]
-    if kind == "future":  # the expert's noise-free continuation from here; the env is left as it was
-        return {"future": experts.expert_future(env, expert, *arg)}
-    if kind in ("reset", "reset+expert"):
+        envs[slot, task] = xarm_env.make_env(task, masks=False, **options)
+    env = envs[slot, task]
+    if kind == "future":  # the env is left as it was
+        return {"future": experts.expert_future(env, experts.Expert.from_scene(env), *arg)}
+    if kind == "reset":
         obs, _ = env.reset(seed=arg)
-        envs[slot, task][1] = experts.Expert(env) if kind == "reset+expert" else None  # its plan reads the new layout
         success, unstable, truncated = False, False, False
     else:
-        if expert is not None:
-            expert.track()
         obs, _, _, truncated, info = env.step(arg)
         success, unstable = bool(info["is_success"]), bool(info.get("unstable"))
     return {"obs": obs, "success": success, "unstable": unstable, "truncated": bool(truncated),
@@ -79,7 +76,7 @@ def _env_command(envs, options, slot, cmd):
 
 def _release(envs, task):
     for key in [k for k in envs if k[1] == task]:
-        envs.pop(key)[0].close()
+        envs.pop(key).close()
 
 
 def _env_worker(conn, options):
@@ -94,7 +91,7 @@ def _env_worker(conn, options):
             else:
                 conn.send([(i, _env_command(envs, options, i, c)) for i, c in msg])
     finally:
-        for env, _ in envs.values():
+        for env in envs.values():
             env.close()
 
 
@@ -132,7 +129,7 @@ class EnvPool:
             conn.send(("release", task))
 
     def close(self):
-        for env, _ in self.envs.values():
+        for env in self.envs.values():
             env.close()
         self.envs = {}
         for conn in self.conns:
@@ -234,7 +231,6 @@ def rollouts(model, task, seeds, perturbation="none", severity=1.0, latent_hook=
     slots, pending, results = [None] * n, list(seeds), {}
     clock = timing if timing is not None else {}
     render0 = {}  # each slot's env's render_seconds at its last result: the clock adds the difference
-    reset = "reset" if oracle is None else "reset+expert"  # the oracle needs an expert shadowing each episode
 
     def count_render(i, r):
         clock["render_s"] = clock.get("render_s", 0.0) + r["render_s"] - render0.get(i, 0.0)
@@ -243,7 +239,7 @@ def rollouts(model, task, seeds, perturbation="none", severity=1.0, latent_hook=
     try:
         while pending or any(slots):
             # Chunk boundary: every live episode has executed its chunk; free slots refill.
-            free = {i: (task, reset, pending.pop(0)) for i in range(n) if slots[i] is None and pending}
+            free = {i: (task, "reset", pending.pop(0)) for i in range(n) if slots[i] is None and pending}
             t0 = time.perf_counter()
             for i, r in pool.run(free).items():
                 slots[i] = Episode(task, free[i][2], r, free[i][2] in record)

@@ -4,7 +4,7 @@ row of its Table 3 (the expert's noise-free future from a policy's live state).
 
   * `Expert`: privileged-state plans written to be imitated: funnel moves from the
     live simulator state, pauses only on the gripper, optional fumbled first grasps
-    to recover from; `track` keeps a plan in step with a state a policy drives;
+    to recover from; `from_scene` starts a plan at the phase a policy-driven scene is in;
   * `run_expert` (DART labels: the expert's action recorded, a noisy one executed),
     `expert_future` (the look-ahead, the simulator put back afterwards);
   * demos on disk with LeRobot's key names, one file per episode, collected in
@@ -180,16 +180,69 @@ class Expert:
         a, self.stage = self._follow(self.plan, self.stage)
         return a
 
-    def track(self):
-        """Follow a state that another controller (a policy) drives: the expert's phase
-        advances as act()'s does, and a move also ends where the driver already did what
-        the next phase does (closed or opened the gripper short of the expert's tolerance),
-        so the plan stays in step with the scene. Call once per step, before it."""
-        self.act()
-        nxt = self.plan[self.stage + 1] if self.stage + 1 < len(self.plan) else None
-        if self.plan[min(self.stage, len(self.plan) - 1)][0] == "move" and nxt is not None and nxt[0] == "grip" \
-                and np.sign(self.env.gripper_command) == np.sign(nxt[1]):
-            self.stage += 1
+    @classmethod
+    def from_scene(cls, env):
+        """An expert whose plan starts at the phase the live scene is in, read from
+        privileged checks alone (what is held, what is placed, how high), with nothing
+        carried over from earlier steps: what the expert would do from a state that
+        another controller (a policy) drove, for Table 3's oracle look-ahead."""
+        expert = cls(env)
+        expert.stage = expert.scene_stage()
+        return expert
+
+    def scene_stage(self):
+        """The plan's phase for the current scene. A transfer is 6 phases (approach, close,
+        rise, carry, open, rise): held and placed, or just let go but not yet open -> open;
+        placed and let go, fingers still at it -> rise; held -> close while the fingers
+        still close, then rise while low, else carry; else approach (which also opens a
+        gripper closed on nothing, as after a missed grasp)."""
+        e, task = self.env, self.env.task
+        if task == "drawer":  # approach, close, pull
+            if e.holds("drawer"):
+                return 1 if e.gripper_opening > 0.02 else 2
+            handle = e.data.geom_xpos[e.model.geom("handle").id]
+            return 1 if e.gripper_command > 0 and np.linalg.norm(e.tcp_pos - handle) < 0.015 else 0
+        w = 2 * xarm_env.BLOCK_HALF
+        if task == "tower":
+            bottom, middle, top = (f"block_{c}" for c in xarm_env.TOWER)
+            n, h = e.tower_stage(), xarm_env.BLOCK_HALF
+            if n == 2:
+                return self._transfer_stage(6, top, w, True, h)
+            if n == 1 and (e.holds(middle) or (not e.holds(top) and self._just_released(middle))):
+                return self._transfer_stage(0, middle, w, True, h)
+            return self._transfer_stage(6, top, w, False, h) if n == 1 else self._transfer_stage(0, middle, w, False, h)
+        if task == "pick_place":
+            body = f"block_{e.target_color}"
+            p = e.body_pose(body)[0]
+            plate = e.model.body_pos[e.model.body("plate").id]
+            placed = np.linalg.norm(p[:2] - plate[:2]) < 0.05 and abs(p[2] - xarm_env.PLATE_TOP - xarm_env.BLOCK_HALF) < 0.006
+            return self._transfer_stage(0, body, w, placed, xarm_env.BLOCK_HALF)
+        p = e.body_pose("peg")[0]
+        hole = e.model.body_pos[e.model.body("fixture").id]
+        placed = np.linalg.norm(p[:2] - hole[:2]) < 0.008 and p[2] < xarm_env.PEG_HALF + 0.02
+        return self._transfer_stage(0, "peg", 0.03, placed, xarm_env.PEG_HALF)
+
+    def _just_released(self, body):
+        """The gripper still at `body`: within 3 cm across and 5 cm above its centre."""
+        d = self.env.tcp_pos - self.env.body_pose(body)[0]
+        return bool(np.linalg.norm(d[:2]) < 0.03 and -0.01 < d[2] < 0.05)
+
+    def _transfer_stage(self, first, body, width, placed, rest_z, lifted=0.03):
+        """The phase within the transfer of `body` whose plan starts at phase `first`; the
+        thresholds are the plan's own (_pick's and _place's grip checks)."""
+        e = self.env
+        if placed:
+            near = self._just_released(body)
+            if e.holds(body) or (near and e.gripper_opening < width + 0.012):
+                return first + 4
+            return first + 5 if near else first + 6
+        if e.holds(body):
+            if e.gripper_opening > width + 0.004:
+                return first + 1
+            return first + 3 if e.body_pose(body)[0][2] > rest_z + lifted else first + 2
+        d = e.tcp_pos - e.body_pose(body)[0]
+        closing_on_it = e.gripper_command > 0 and np.linalg.norm(d[:2]) < 0.01 and abs(d[2]) < 0.015
+        return first + 1 if closing_on_it else first
 
     def snapshot(self):
         """Where the plan stands (phase, fumble phase, what started phases fixed), for restore()."""

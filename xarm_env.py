@@ -730,6 +730,10 @@ class XArmEnv(gym.Env):
                     return True
         return False
 
+    def holds(self, body):
+        """The gripper is commanded closed and a finger touches `body` (privileged)."""
+        return bool(self.gripper_command > 0 and self._touching_fingers(body))
+
     def _resting(self, body, max_tilt=math.radians(18), cube=True):
         """Still (linear and angular), flat within `max_tilt` and released: a held,
         falling or tilted object is not placed. A cube is flat on any face; otherwise

@@ -45,8 +45,8 @@ def main(argv=None):
 
     def reading(envs, options, slot, cmd):  # the rollout loop's env call, reading the env when an episode ends
         r = command(envs, options, slot, cmd)
-        env = envs[slot, cmd[0]][0]
-        if cmd[1].startswith("reset"):
+        env = envs[slot, cmd[0]]
+        if cmd[1] == "reset":
             env.episode_seed = cmd[2]
         elif cmd[1] == "step" and (r["truncated"] or r["success"] or r["unstable"]):
             ends[env.episode_seed] = episode_end(env)

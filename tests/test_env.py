@@ -374,41 +374,79 @@ def test_layouts_command_json():
 
 
 def test_expert_future_is_the_experts_continuation_and_leaves_the_env_as_it_was():
-    """Table 3's oracle: expert_future from any state is the frames the expert then
-    makes (base camera, every stride-th step), and the look-ahead changes nothing: an
-    episode with it is bit-equal to its twin without."""
+    """Table 3's oracle: expert_future is the frames the expert it is given then makes
+    (base camera, every stride-th step), and the look-ahead changes nothing: an episode
+    with it is bit-equal to its twin without."""
     env, twin = xarm_env.make_env("insert", masks=False), xarm_env.make_env("insert", masks=False)
     env.reset(seed=xarm_env.EVAL_SEED_OFFSET + 3)
     twin.reset(seed=xarm_env.EVAL_SEED_OFFSET + 3)
-    expert, shadow, twin_expert = experts.Expert(env), experts.Expert(env), experts.Expert(twin)
-    frames, futures = [env.camera_image("base")], {}
+    expert, twin_expert = experts.Expert(env), experts.Expert(twin)
     for t in range(24):
         if t % 8 == 0:
-            futures[t] = experts.expert_future(env, shadow, 8, 2)
-        shadow.track()
+            future = experts.expert_future(env, experts.Expert.from_scene(env), 8, 2)
+            snap, ahead = env.snapshot(), experts.Expert.from_scene(env)
+            frames = [env.camera_image("base")]
+            for k in range(1, 9):
+                env.advance(ahead.act())
+                frames += [env.camera_image("base")] if k % 2 == 0 else []
+            env.restore(snap)
+            assert future.shape == (5, 64, 64, 3) and np.array_equal(future, np.stack(frames))
         obs, *_ = env.step(expert.act())
-        frames.append(obs["base"])
         obs_twin, *_ = twin.step(twin_expert.act())
         assert np.array_equal(obs["base"], obs_twin["base"]) and np.array_equal(obs["state"], obs_twin["state"])
-    for t, future in futures.items():
-        assert future.shape == (5, 64, 64, 3)
-        assert np.array_equal(future, np.stack(frames[t:t + 9:2]))
     env.close()
     twin.close()
 
 
-def test_a_tracking_expert_follows_a_grasp_closed_early():
-    """Expert.track: when the driver closes the gripper short of the expert's tolerance,
-    the plan moves on to its grasp (a move that only act() ran would wait for the pose)."""
-    env = xarm_env.make_env("pick_place", masks=False)
-    env.reset(seed=xarm_env.EVAL_SEED_OFFSET)
-    driver, shadow = experts.Expert(env), experts.Expert(env)
-    for _ in range(4):  # on the way to the block, far from the grasp pose
-        shadow.track()
-        env.step(driver.act())
-    assert shadow.stage == 0 and driver.stage == 0
-    shadow.track()
-    env.step(np.r_[driver.act()[:4], 1.0])  # the driver closes here
-    shadow.track()
-    assert shadow.stage == 1 and shadow.plan[1][0] == "grip" and driver.stage == 0
-    env.close()
+def _drive(env, seed, steps, noise=0.5, random_steps=0):
+    """A perturbed policy: the expert with strong DART noise and, where the task has one,
+    a fumbled first grasp, its first `random_steps` actions uniform at random."""
+    rng = np.random.default_rng(seed)
+    driver = experts.Expert(env, noise=noise, rng=rng, fumble=env.task in xarm_env.FUMBLE_TASKS)
+    for t in range(steps):
+        a = driver.executed(driver.act())
+        _, _, _, _, info = env.step(rng.uniform(-1, 1, 5).astype(np.float32) if t < random_steps else a)
+        if info["is_success"]:
+            return True
+    return False
+
+
+@pytest.mark.parametrize("task", xarm_env.TASKS)
+def test_an_expert_from_the_scene_takes_over_a_perturbed_episode(task):
+    """The oracle's expert is rebuilt from the live scene at every look-ahead: from the
+    states a perturbed policy leaves (missed grasps, objects held, placed or dropped), it
+    finishes the task >= 90% of the time (the shadow that only moved forward: 0 of 69)."""
+    outcomes = []
+    for i in range(8):
+        env = xarm_env.make_env(task, masks=False)
+        seed = xarm_env.EVAL_SEED_OFFSET + 100 + i
+        env.reset(seed=seed)
+        if not _drive(env, seed, steps=(10, 25, 40, 55)[i % 4], random_steps=(0, 6)[i % 2]):
+            taker = experts.Expert.from_scene(env)
+            ok = False
+            for _ in range(env.max_steps):
+                if env.step(taker.act())[4]["is_success"]:
+                    ok = True
+                    break
+            outcomes.append(ok)
+        env.close()
+    assert len(outcomes) >= 6 and np.mean(outcomes) >= 0.9, outcomes
+
+
+def test_the_scene_names_the_experts_phase():
+    """Expert.scene_stage from privileged checks alone agrees with the expert that drove
+    the scene: approach before the grasp, the grasp's close where the fingers close at the
+    handle, rise while a held object is low, carry once lifted; the tower's second
+    transfer once its first placement stands released."""
+    want = {"pick_place": {0: 0, 2: 2, 3: 3}, "insert": {0: 0, 2: 2, 3: 3}, "drawer": {0: 0, 1: 1, 2: 2},
+            "tower": {0: 0, 2: 2, 3: 3, 5: 5, 6: 6, 8: 8, 9: 9}}
+    for task, expected in want.items():
+        env = xarm_env.make_env(task, masks=False)
+        env.reset(seed=xarm_env.EVAL_SEED_OFFSET)
+        expert, seen = experts.Expert(env), {}
+        for _ in range(env.max_steps):  # the scene's reading at the first step of each of the expert's phases
+            seen.setdefault(expert.stage, experts.Expert.from_scene(env).stage)
+            if env.step(expert.act())[4]["is_success"]:
+                break
+        assert {k: seen.get(k) for k in expected} == expected, (task, seen)
+        env.close()

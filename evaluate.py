@@ -874,6 +874,14 @@ def main(argv=None):
         p.error(f"--num-envs must be >= 1, got {a.num_envs}")
     if a.workers < 0:
         p.error(f"--workers must be >= 0, got {a.workers}")
+    if a.latency_chunks < 1 or a.latency_batch < 1:
+        p.error(f"--latency-chunks and --latency-batch must be >= 1, got {a.latency_chunks} and {a.latency_batch}")
+    if a.sigma < 0:
+        p.error(f"--sigma must be >= 0, got {a.sigma}")
+    if not 0 <= a.severity <= 1:
+        p.error(f"--severity must be in [0, 1], got {a.severity}")
+    if a.videos < 0 or a.bootstrap < 1:
+        p.error(f"--videos must be >= 0 and --bootstrap >= 1, got {a.videos} and {a.bootstrap}")
     if not 1 <= a.exec_steps <= wam.WAMConfig.horizon:
         p.error(f"--exec-steps must be in [1, {wam.WAMConfig.horizon}], got {a.exec_steps}")
     first = xarm_env.SPLIT_SEEDS[a.split]

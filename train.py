@@ -74,7 +74,7 @@ class TrainConfig:
 # name (--aux flow, --tau-shift-latent 1); defaults and --help come from the model configs.
 TOKENIZER_FLAGS = ("codebook_size", "aux", "aux_grad", "refresh_threshold", "encoder", "dinov2_dir", "perceptual")
 POLICY_FLAGS = ("tau_shift_latent", "tau_shift_action", "lambda_video", "lambda_latent", "action_regression",
-                "use_proprio")
+                "use_proprio", "stem_widths", "video_share")
 
 
 def make_config(**settings):
@@ -149,7 +149,9 @@ def tokenizer_name(cfg):
 
 def video_name(cfg):
     rs = "" if cfg.no_ego else _share_suffix(cfg.video_robot_share, TrainConfig.video_robot_share)
-    return "video" + _ego_suffix(cfg) + rs
+    widths = tuple(cfg.policy.stem_widths)  # the stems are the video expert's: another width, another run
+    stem = "" if widths == wam.WAMConfig.stem_widths else "_stem" + "-".join(map(str, widths))
+    return "video" + _ego_suffix(cfg) + rs + stem
 
 
 def latent_name(cfg):
@@ -825,6 +827,17 @@ def field_comments(cls):
     return out
 
 
+def int_tuple(text):
+    """A comma-separated list of positive integers, as --stem-widths 16,32,64 gives it."""
+    try:
+        values = tuple(int(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
+    if not values or min(values) < 1:
+        raise argparse.ArgumentTypeError(f"expected positive integers, got {text!r}")
+    return values
+
+
 def parse_config(argv=None):
     """Every TrainConfig field, and the model settings in TOKENIZER_FLAGS and
     POLICY_FLAGS, as a flag (--data-fraction 0.1 or --data-fraction=0.1)."""
@@ -844,7 +857,8 @@ def parse_config(argv=None):
             if f.default:
                 p.add_argument("--no-" + flag[2:], dest=f.name, action="store_false", help="the opposite of " + flag)
         else:
-            typ = {"int": int, "float": float, "str": str}.get(f.type, f.type) if isinstance(f.type, str) else f.type
+            typ = {"int": int, "float": float, "str": str, "tuple": int_tuple}.get(f.type, f.type) \
+                if isinstance(f.type, str) else {tuple: int_tuple}.get(f.type, f.type)
             p.add_argument(flag, type=typ, default=f.default, help=text + f" (default: {f.default!r})")
     a = p.parse_args(argv)
     cfg = make_config(**vars(a))
@@ -867,6 +881,12 @@ def parse_config(argv=None):
               (w.tau_shift_latent > 0, f"--tau-shift-latent must be > 0, got {w.tau_shift_latent}"),
               (w.lambda_video >= 0, f"--lambda-video must be >= 0, got {w.lambda_video}"),
               (w.lambda_latent >= 0, f"--lambda-latent must be >= 0, got {w.lambda_latent}"),
+              (0 < w.video_share <= 1, f"--video-share must be in (0, 1], got {w.video_share}"),
+              (0 <= cfg.robot_share <= 1, f"--robot-share must be in [0, 1], got {cfg.robot_share}"),
+              (0 <= cfg.video_robot_share <= 1, f"--video-robot-share must be in [0, 1], got {cfg.video_robot_share}"),
+              (cfg.seed >= 0, f"--seed must be >= 0, got {cfg.seed}"),
+              (len(w.stem_widths) == 3 and all(c % 8 == 0 for c in w.stem_widths),
+               f"--stem-widths must be three multiples of 8 (GroupNorm's 8 groups), got {w.stem_widths}"),
               (cfg.device == "cpu" or torch.cuda.is_available(), f"--device {cfg.device} asked for, but CUDA is not available")]
     for ok, msg in checks:
         if not ok:

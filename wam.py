@@ -74,6 +74,9 @@ class WAMConfig:
     dim: int = 96                   # token width of every expert
     heads: int = 4                  # heads of the joint attention
     layers: int = 4                 # joint layers (each expert has a block per layer)
+    stem_widths: tuple = (32, 64, 128)  # channels of the observation stem's three stages (64 -> 32 -> 16 -> 8 px)
+    video_share: float = 1.0        # share of a training batch whose rows carry the video branch (its loss
+                                    # stays, on fewer rows); Joint-WAM's actions read the video: always 1 there
     state_dim: int = 17             # proprioception (measured and commanded pose, gripper, joints)
     use_proprio: bool = False       # the state enters as a token and adaLN context (the paper: "when available");
                                     # off by default: with it, policies continued the motion read from it and memorised layouts
@@ -264,7 +267,8 @@ class WorldActionModel(nn.Module):
         # Video expert inputs: frozen-encoder patches of o_t (obs) and z_{t+k} (video).
         self.video_in = nn.Linear(cfg.patch_dim, D)
         grid = int(math.isqrt(cfg.frame_tokens))
-        self.video_obs_stem = nn.ModuleDict({c: ObservationStem(D, cfg.image_size, grid) for c in ("base", "wrist")})
+        self.video_obs_stem = nn.ModuleDict({c: ObservationStem(D, cfg.image_size, grid, cfg.stem_widths)
+                                             for c in ("base", "wrist")})
         self.video_spatial_pos = nn.Parameter(torch.randn(1, cfg.frame_tokens, D) * 0.02)
         self.keypoint_emb = nn.Parameter(torch.randn(2, D) * 0.02)  # base, wrist keypoint tokens
         self.video_frame_emb = nn.Parameter(torch.randn(2 + cfg.video_frames, D) * 0.02)  # base, wrist, futures
@@ -413,22 +417,35 @@ class WorldActionModel(nn.Module):
         # reads it (all but Joint-WAM): the same loss, at half the cost.
         skip = {"video"} if cfg.lambda_video == 0 and cfg.mode != "joint" else set()
         branches = [b for b in GROUPS[1:] if b in targets and b in TRAIN_BRANCHES[cfg.mode] and b not in skip]
-        segments, taus, noise = [("obs", obs)], {}, {}
+        # The video branch rides on the first n_video rows only where no other branch reads
+        # it: its loss is the same expectation, and the other rows are 64 tokens shorter.
+        n_video = B if cfg.mode == "joint" or cfg.video_share >= 1 else max(1, round(cfg.video_share * B))
+        rows = {b: n_video if b == "video" else B for b in branches}
+        noisy, taus, noise = {}, {}, {}
         shifts = {"video": cfg.tau_shift_video, "latent": cfg.tau_shift_latent, "action": cfg.tau_shift_action}
         for b in branches:  # independent noise and flow time per branch
-            y = targets[b]
+            y = targets[b] = targets[b][:rows[b]]
+            valid[b] = valid[b][:rows[b]]
             eps = torch.randn_like(y)
-            tau = shifted_tau(torch.rand(B, device=y.device), shifts[b])
+            tau = shifted_tau(torch.rand(rows[b], device=y.device), shifts[b])
             if b == "action" and cfg.action_regression:  # v = -y from a blank input: MSE regression
                 eps, tau = torch.zeros_like(y), torch.ones_like(tau)
-            t = tau.view(B, *([1] * (y.ndim - 1)))
-            segments.append((b, self.branch_tokens(b, (1 - t) * y + t * eps)))         # y_tau = (1-tau) y + tau eps
+            t = tau.view(-1, *([1] * (y.ndim - 1)))
+            noisy[b] = self.branch_tokens(b, (1 - t) * y + t * eps)                   # y_tau = (1-tau) y + tau eps
             taus[b], noise[b] = tau, eps
-        out, conds, _, _ = self.run(segments, ctx, taus)
+        outs = {b: [] for b in branches}
+        for lo, hi in ((0, n_video), (n_video, B)):  # rows with the video branch, then rows without
+            here = [b for b in branches if rows[b] > lo]
+            if hi == lo:
+                continue
+            segs = [("obs", obs[lo:hi])] + [(b, noisy[b][lo:hi]) for b in here]
+            out, conds, _, _ = self.run(segs, ctx[lo:hi], {b: taus[b][lo:hi] for b in here})
+            for b in here:
+                outs[b].append(self.branch_output(b, out[b], conds[b]))
         losses, total = {}, 0.0
         lam = {"video": cfg.lambda_video, "latent": cfg.lambda_latent, "action": cfg.lambda_action}
         for b in branches:
-            v_hat = self.branch_output(b, out[b], conds[b])
+            v_hat = torch.cat(outs[b])
             v = noise[b] - targets[b]                                                  # v = eps - y
             w = valid[b].expand_as(v)
             losses[b] = ((v_hat - v) ** 2 * w).sum() / w.sum().clamp(min=1)            # Eq. (3), w(tau) = 1

@@ -349,6 +349,20 @@ def test_missing_and_corrupt_checkpoints(tmp_path, capsys):
     assert p.returncode == 1 and "no trained policy" in p.stderr.strip().splitlines()[-1]
 
 
+@pytest.mark.parametrize("args,message", [
+    (["--latency", "--latency-chunks", "0"], "--latency-chunks and --latency-batch must be >= 1"),
+    (["--latent-intervention", "gaussian", "--sigma=-1"], "--sigma must be >= 0"),
+    (["--perturb", "light", "--severity", "2"], "--severity must be in [0, 1]"),
+    (["--videos=-1"], "--videos must be >= 0"),
+    (["--episodes", "0"], "--episodes must be >= 1"),
+])
+def test_bad_ranges_fail_with_one_line_before_any_work(args, message, capsys, tmp_path):
+    """A flag out of its range stops before a policy is looked for (--runs holds none)."""
+    with pytest.raises(SystemExit) as e:
+        evaluate.main(args + ["--runs", str(tmp_path / "none")])
+    assert e.value.code == 2 and message in capsys.readouterr().err.strip().splitlines()[-1]
+
+
 def test_figure4_shows_every_policy_the_same_expert_driven_state():
     """Figure 4's maps are drawn on one state per task, reached by the scripted expert
     (not by each policy's own rollout), so Fast-WAM's and LAWA's rows look at the same scene."""

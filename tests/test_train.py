@@ -150,6 +150,13 @@ def test_torchrun_two_cpu_processes(tiny_data, tiny_runs, tmp_path):
     (["--refresh-threshold", "1"], "--refresh-threshold must be in [0, 1)"),
     (["--aux", "depth"], "unknown --aux"),
     (["--steps", "many"], "invalid int value"),
+    (["--video-share", "0"], "--video-share must be in (0, 1]"),
+    (["--video-share=1.5"], "--video-share must be in (0, 1]"),
+    (["--stem-widths", "16,32"], "--stem-widths must be three multiples of 8"),
+    (["--stem-widths", "16,x,64"], "expected comma-separated integers"),
+    (["--robot-share", "1.5"], "--robot-share must be in [0, 1]"),
+    (["--video-robot-share=-0.1"], "--video-robot-share must be in [0, 1]"),
+    (["--seed=-1"], "--seed must be >= 0"),
 ])
 def test_bad_options_fail_with_one_clear_line(args, message, capsys):
     with pytest.raises(SystemExit) as e:

@@ -127,6 +127,29 @@ def test_training_loss_reads_the_future_video_only_where_the_mask_allows():
     assert a["loss_action"] != c["loss_action"] and a["loss_video"] == c["loss_video"]
 
 
+@torch.no_grad()
+def test_the_video_branch_on_part_of_the_batch_leaves_the_other_losses_as_they_are(monkeypatch):
+    """video_share: the video loss over the first rows only, the latent and action losses
+    over every row, bit-equal to a full-video batch's where the mask hides the video from
+    them (Fast-WAM, LAWA); Joint-WAM's actions read the video, so it keeps every row.
+    Noise and flow times are made functions of the row alone, so that both calls see the
+    same ones whatever the number of video rows."""
+    models = {mode: (model(mode), model(mode, video_share=0.5)) for mode in wam.MODES}
+    batches = {mode: _batch(models[mode][0], B=8) for mode in wam.MODES}
+    # torch's own functions, patched for this test only (wam calls them as torch.*)
+    monkeypatch.setattr(torch, "randn_like", lambda y: torch.sin(torch.arange(y.numel()).view(y.shape) + 0.5))
+    monkeypatch.setattr(torch, "rand", lambda n, device=None: torch.linspace(0.2, 0.9, 8)[:n])
+    for mode in ("fast", "lawa"):
+        (full, part), batch = models[mode], batches[mode]
+        a, b = full(batch)[1], part(batch)[1]
+        assert {k: v for k, v in a.items() if k != "loss_video"} == {k: v for k, v in b.items() if k != "loss_video"}
+        first = {k: v[:4] for k, v in batch.items()}
+        assert b["loss_video"] == pytest.approx(full(first)[1]["loss_video"], rel=1e-6), mode
+        assert a["loss_video"] != b["loss_video"]
+    full, part = models["joint"]
+    assert full(batches["joint"])[1] == part(batches["joint"])[1]
+
+
 def test_shifted_tau_known_values():
     u = torch.tensor([0.0, 1 / 11, 0.25, 0.5, 1.0])
     assert torch.equal(wam.shifted_tau(u, 1.0), u)  # s = 1: uniform flow time

@@ -761,8 +761,10 @@ def train_policy(cfg):
         model.latent_mean.copy_(torch.as_tensor(flat.mean(0)))
         model.latent_std.copy_(torch.as_tensor(flat.std(0) + 1e-3))
     os.makedirs(out, exist_ok=True)
+    frames = sum(len(ep["action"]) for ep in episodes)
     files.write_json(os.path.join(out, "config.json"), {"train": resolved(cfg, steps), "wam": asdict(wcfg),
-                                                  "demos": len(episodes)})
+                                                  "demos": len(episodes), "demo_frames": frames,
+                                                  "passes": steps * batch_size(cfg) / frames})
     data = PolicyData(episodes, wcfg, latents)
     nhwc = channels_last(model)
     ema = EMA(model, cfg.ema)

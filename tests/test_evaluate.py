@@ -12,7 +12,7 @@ import torch
 import evaluate
 import experts
 import files
-from experiments import heading, study, tokenizer_probe
+from experiments import hand_off, heading, learning_curve, study, tokenizer_probe
 import stats
 import tokenizer
 import wam
@@ -327,6 +327,53 @@ def test_heading_agreement_measures_what_it_says(tiny_runs, tmp_path):
     policy, blind = heading.heading_agreement(evaluate.find_policies(str(tiny_runs), ["lawa"]), "drawer", [1000000])
     assert res["lawa"]["held_out"]["drawer"] == pytest.approx(policy["lawa"], abs=1e-6)
     assert res["blind"]["held_out"]["drawer"] == pytest.approx(blind, abs=1e-6) == pytest.approx(1, abs=1e-6)
+
+
+def test_hand_off_states_are_what_they_say_and_the_script_reports_them(tiny_runs, tmp_path):
+    """experiments/hand_off.py: the tower's hand-off has its first placement standing and the
+    gripper released above it; insert's holds the peg 3 cm above the fixture, off the axis by
+    about the asked distance (it hangs a few mm from where it was aimed), never in the hole."""
+    env = xarm_env.make_env("tower")
+    obs = hand_off.tower_hand_off(env, xarm_env.EVAL_SEED_OFFSET)
+    assert obs is not None and env.tower_stage() == 1 and not env.holds("block_green")
+    env.close()
+    env = xarm_env.make_env("insert")
+    hole = env.model.body_pos[env.model.body("fixture").id][:2]
+    for d in hand_off.OFFSETS_MM:
+        obs, aimed = hand_off.insert_hand_off(env, xarm_env.EVAL_SEED_OFFSET, d)
+        peg = env.body_pose("peg")[0]
+        assert obs is not None and env.holds("peg") and abs(np.linalg.norm(aimed) - d / 1000) < 1e-9
+        assert abs(np.linalg.norm(peg[:2] - hole) - d / 1000) < 0.006 and peg[2] > xarm_env.PEG_HALF + 0.02
+    env.close()
+    p = run_script("experiments/hand_off.py", "--runs", str(tiny_runs), "--modes", "lawa", "--episodes", "1",
+                   "--out", str(tmp_path), "--json")
+    res = json.loads(p.stdout.strip().splitlines()[-1])
+    assert set(res["lawa"]) == {"tower", "insert_5mm", "insert_10mm", "insert_15mm"}
+    assert all(c["n"] == 1 and c["heads_right_pc"] in (0, 100) and c["finished_pc"] in (0, 100)
+               for c in res["lawa"].values())
+    assert files.read_json(str(tmp_path / "hand_off.json")) == res
+
+
+def test_learning_curve_counts_passes_and_pairs_each_point_with_the_first(tmp_path, capsys):
+    """experiments/learning_curve.py: passes = steps x batch / demo frames; each point
+    against the first on the same episodes (here +50 points on drawer, 0 elsewhere)."""
+    def run(name, steps, drawer):
+        (tmp_path / name / "lawa").mkdir(parents=True)
+        (tmp_path / name / "eval").mkdir()
+        files.write_json(str(tmp_path / name / "lawa" / "config.json"),
+                         {"train": {"steps": steps, "batch_size": 32, "data": "data", "data_fraction": 1.0},
+                          "demo_frames": 3200})
+        recs = [{"mode": "lawa", "task": t, "seed": s, "perturbation": "none",
+                 "success": (s % 2 == 0) or (t == "drawer" and drawer)} for t in ("pick_place", "drawer") for s in range(4)]
+        files.write_json(str(tmp_path / name / "eval" / "eval_info.json"), {"per_episode": recs})
+        return str(tmp_path / name)
+    a, b = run("one", 100, False), run("two", 400, True)
+    png = tmp_path / "curve.png"
+    assert learning_curve.main([a, b, "--plot", str(png)]) == 0
+    out = capsys.readouterr().out
+    assert f"| {a} | 100 | 1.0 | 50 | 50 | 50.0 [" in out and f"| {b} | 400 | 4.0 | 50 | 100 | 75.0 [" in out
+    assert "| +25.0 [" in out and png.exists()
+    assert learning_curve.main([str(tmp_path / "missing")]) == 1
 
 
 def test_missing_and_corrupt_checkpoints(tmp_path, capsys):

@@ -239,7 +239,9 @@ class Expert:
         if e.holds(body):
             if e.gripper_opening > width + 0.004:
                 return first + 1
-            return first + 3 if e.body_pose(body)[0][2] > rest_z + lifted else first + 2
+            # Low and away from where it goes: just grasped, so rise; low over its goal: the carry's descent.
+            over_goal = np.linalg.norm(self.plan[first + 3][1]()[0][:2] - e.tcp_pos[:2]) < 0.03
+            return first + 3 if e.body_pose(body)[0][2] > rest_z + lifted or over_goal else first + 2
         d = e.tcp_pos - e.body_pose(body)[0]
         closing_on_it = e.gripper_command > 0 and np.linalg.norm(d[:2]) < 0.01 and abs(d[2]) < 0.015
         return first + 1 if closing_on_it else first

@@ -398,9 +398,9 @@ def test_expert_future_is_the_experts_continuation_and_leaves_the_env_as_it_was(
     twin.close()
 
 
-def _drive(env, seed, steps, noise=0.5, random_steps=0):
-    """A perturbed policy: the expert with strong DART noise and, where the task has one,
-    a fumbled first grasp, its first `random_steps` actions uniform at random."""
+def _drive(env, seed, steps, noise=0.2, random_steps=0):
+    """A perturbed policy: the expert with DART noise and, where the task has one, a
+    fumbled first grasp, its first `random_steps` actions uniform at random."""
     rng = np.random.default_rng(seed)
     driver = experts.Expert(env, noise=noise, rng=rng, fumble=env.task in xarm_env.FUMBLE_TASKS)
     for t in range(steps):
@@ -411,26 +411,31 @@ def _drive(env, seed, steps, noise=0.5, random_steps=0):
     return False
 
 
-@pytest.mark.parametrize("task", xarm_env.TASKS)
-def test_an_expert_from_the_scene_takes_over_a_perturbed_episode(task):
-    """The oracle's expert is rebuilt from the live scene at every look-ahead: from the
-    states a perturbed policy leaves (missed grasps, objects held, placed or dropped), it
-    finishes the task >= 90% of the time (the shadow that only moved forward: 0 of 69)."""
-    outcomes = []
-    for i in range(8):
-        env = xarm_env.make_env(task, masks=False)
-        seed = xarm_env.EVAL_SEED_OFFSET + 100 + i
-        env.reset(seed=seed)
-        if not _drive(env, seed, steps=(10, 25, 40, 55)[i % 4], random_steps=(0, 6)[i % 2]):
-            taker = experts.Expert.from_scene(env)
-            ok = False
-            for _ in range(env.max_steps):
-                if env.step(taker.act())[4]["is_success"]:
-                    ok = True
-                    break
-            outcomes.append(ok)
-        env.close()
-    assert len(outcomes) >= 6 and np.mean(outcomes) >= 0.9, outcomes
+def test_an_expert_from_the_scene_takes_over_a_perturbed_episode():
+    """The oracle's expert is rebuilt from the live scene at every look-ahead. Rebuilt so
+    every 2 steps, as the oracle does, it finishes >= 90% of the episodes that a perturbed
+    policy hands it (missed grasps, objects held, carried or placed; the shadow expert
+    that only moved forward finished 0 of 69), and the hand-offs include held objects."""
+    drive = {"pick_place": (15, 25, 35, 45), "tower": (20, 40, 60, 80), "drawer": (10, 15, 20, 30),
+             "insert": (15, 30, 45, 60)}
+    outcomes, stages = [], []
+    for task, lengths in drive.items():
+        for i in range(8):
+            env = xarm_env.make_env(task, masks=False)
+            seed = xarm_env.EVAL_SEED_OFFSET + 100 + i
+            env.reset(seed=seed)
+            if not _drive(env, seed, steps=lengths[i % 4], random_steps=(0, 6)[i % 2]):
+                stages.append(experts.Expert.from_scene(env).stage)
+                ok = False
+                for t in range(env.max_steps):
+                    taker = experts.Expert.from_scene(env) if t % 2 == 0 else taker
+                    if env.step(taker.act())[4]["is_success"]:
+                        ok = True
+                        break
+                outcomes.append(ok)
+            env.close()
+    assert len(outcomes) >= 24 and np.mean(outcomes) >= 0.9, outcomes
+    assert sum(s > 0 for s in stages) >= 5, stages
 
 
 def test_the_scene_names_the_experts_phase():

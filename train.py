@@ -38,7 +38,8 @@ class TrainConfig:
     """One run of one stage."""
     stage: str = "policy"           # tokenizer | video | latent | policy
     mode: str = "lawa"              # policy mode: fast | joint | lawa
-    preset: str = "default"         # default (CPU budget of the README) | tiny (tests)
+    preset: str = "default"         # default (the README's 30-minute budget) | full (the passes the learning
+                                    # curve asks for; policies under <runs>/full/) | tiny (tests)
     steps: int = 0                  # training steps; 0 = the stage's default for the preset
     batch_size: int = 0             # clips (tokenizer/video) or samples (policy) per step; 0 = the stage's DEFAULT_BATCH
     lr: float = 0.0                 # AdamW peak learning rate (cosine decay, warm-up); 0 = the stage's DEFAULT_LR
@@ -85,9 +86,12 @@ def make_config(**settings):
     return TrainConfig(**settings, tokenizer=tok.TokenizerConfig(**t), policy=wam.WAMConfig(**w))
 
 
-# Sized for `train.py --mode lawa` within about 30 min on 2 cores; more tokenizer steps keep
-# more of the arm's motion in the codes, not measurably more LAWA success (results/EXPERIMENTS.md).
-DEFAULT_STEPS = {"default": {"tokenizer": 600, "video": 500, "latent": 1000, "policy": 2500},
+# "default" sizes `train.py --mode lawa` within 30 min on 2 cores: its 3000 policy steps are
+# 2.7 passes over the demos. Success still rises with passes (the README's learning curve: from
+# 2.3 to 4.6 passes, +10.5 points), so "full" trains 4.6, the most the curve has measured. More
+# tokenizer steps keep more of the arm's motion in the codes, not measurably more LAWA success.
+DEFAULT_STEPS = {"default": {"tokenizer": 600, "video": 500, "latent": 1000, "policy": 3000},
+                 "full": {"tokenizer": 600, "video": 500, "latent": 1000, "policy": 5000},
                  "tiny": {"tokenizer": 6, "video": 4, "latent": 4, "policy": 6}}
 # With the residual keypoint stem the policy fits faster at 1e-3 than at 3e-4.
 DEFAULT_LR = {"tokenizer": 1e-3, "video": 1e-3, "latent": 1e-3, "policy": 1e-3}
@@ -96,6 +100,7 @@ DEFAULT_LR = {"tokenizer": 1e-3, "video": 1e-3, "latent": 1e-3, "policy": 1e-3}
 # The tokenizer's clips are 5 frames through an encoder and a decoder: 16 keep its
 # 600 steps within the budget.
 DEFAULT_BATCH = {"default": {"tokenizer": 16, "video": 32, "latent": 32, "policy": 32},
+                 "full": {"tokenizer": 16, "video": 32, "latent": 32, "policy": 32},
                  "tiny": {"tokenizer": 4, "video": 4, "latent": 4, "policy": 4}}
 
 
@@ -163,7 +168,7 @@ def run_dir(cfg):
     if cfg.out:
         return cfg.out
     name = {"tokenizer": tokenizer_name(cfg), "video": video_name(cfg), "latent": latent_name(cfg),
-            "policy": cfg.mode}[cfg.stage]
+            "policy": os.path.join("full", cfg.mode) if cfg.preset == "full" else cfg.mode}[cfg.stage]
     return os.path.join(cfg.runs, name)
 
 
@@ -875,7 +880,7 @@ def parse_config(argv=None):
               (0 <= t.refresh_threshold < 1, f"--refresh-threshold must be in [0, 1), got {t.refresh_threshold}"),
               (t.encoder in ("vit", "dinov2"), f"unknown --encoder {t.encoder!r}; choose vit or dinov2"),
               (t.perceptual in ("ssim", "lpips"), f"unknown --perceptual {t.perceptual!r}; choose ssim or lpips"),
-              (cfg.preset in DEFAULT_STEPS, f"unknown --preset {cfg.preset!r}; choose default or tiny"),
+              (cfg.preset in DEFAULT_STEPS, f"unknown --preset {cfg.preset!r}; choose {', '.join(DEFAULT_STEPS)}"),
               (cfg.steps >= 0, f"--steps must be >= 0, got {cfg.steps}"),
               (cfg.lr >= 0, f"--lr must be >= 0 (0 = the stage's default), got {cfg.lr}"),
               (cfg.batch_size >= 0, f"--batch-size must be >= 0 (0 = the stage's default), got {cfg.batch_size}"),

@@ -74,8 +74,9 @@ class WAMConfig:
     dim: int = 96                   # token width of every expert
     heads: int = 4                  # heads of the joint attention
     layers: int = 4                 # joint layers (each expert has a block per layer)
-    stem_widths: tuple = (32, 64, 128)  # channels of the observation stem's three stages (64 -> 32 -> 16 -> 8 px)
-    video_share: float = 1.0        # share of a training batch whose rows carry the video branch (its loss
+    stem_widths: tuple = (16, 32, 64)  # channels of the observation stem's three stages (64 -> 32 -> 16 -> 8 px);
+                                    # (32, 64, 128) cost 2.5x the stems' FLOPs for no measured success
+    video_share: float = 0.25       # share of a training batch whose rows carry the video branch (its loss
                                     # stays, on fewer rows); Joint-WAM's actions read the video: always 1 there
     state_dim: int = 17             # proprioception (measured and commanded pose, gripper, joints)
     use_proprio: bool = False       # the state enters as a token and adaLN context (the paper: "when available");
@@ -206,7 +207,7 @@ class ObservationStem(nn.Module):
     stage (FiLM, as in RT-1): which block is the named one is decided where colours
     are still pixels, not after pooling into tokens."""
 
-    def __init__(self, dim, image_size, grid, widths=(32, 64, 128), keypoints=32):
+    def __init__(self, dim, image_size, grid, widths=(16, 32, 64), keypoints=32):
         super().__init__()
         self.grid = grid
         chans = (3,) + tuple(widths)

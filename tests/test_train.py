@@ -360,3 +360,15 @@ def test_latent_pretraining_trains_the_latent_expert_alone_and_starts_the_policy
     policy = files.load_checkpoint(str(runs / "lawa" / "ckpt.pt"))
     assert policy["latent_pretrain"].endswith(os.path.join("latent", "ckpt.pt"))
     assert torch.equal(policy["model"]["latent_mean"], pre["model"]["latent_mean"])  # kept, not recomputed
+
+
+def test_the_full_preset_trains_more_passes_into_its_own_directory():
+    """--preset full: the policy's steps the learning curve asks for, the same pre-training
+    as the default (its tokenizer and video expert are shared), policies under runs/full/."""
+    full, default = train.parse_config(["--preset", "full"]), train.parse_config([])
+    assert train.DEFAULT_STEPS["full"]["policy"] > train.DEFAULT_STEPS["default"]["policy"]
+    for stage in ("tokenizer", "video", "latent"):
+        assert train.DEFAULT_STEPS["full"][stage] == train.DEFAULT_STEPS["default"][stage]
+    assert train.run_dir(full) == os.path.join("runs", "full", "lawa") and train.run_dir(default) == os.path.join("runs", "lawa")
+    tokenizer = dataclasses.replace(full, stage="tokenizer")
+    assert train.run_dir(tokenizer) == train.run_dir(dataclasses.replace(default, stage="tokenizer"))

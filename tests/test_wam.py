@@ -134,7 +134,7 @@ def test_the_video_branch_on_part_of_the_batch_leaves_the_other_losses_as_they_a
     them (Fast-WAM, LAWA); Joint-WAM's actions read the video, so it keeps every row.
     Noise and flow times are made functions of the row alone, so that both calls see the
     same ones whatever the number of video rows."""
-    models = {mode: (model(mode), model(mode, video_share=0.5)) for mode in wam.MODES}
+    models = {mode: (model(mode, video_share=1.0), model(mode, video_share=0.5)) for mode in wam.MODES}
     batches = {mode: _batch(models[mode][0], B=8) for mode in wam.MODES}
     # torch's own functions, patched for this test only (wam calls them as torch.*)
     monkeypatch.setattr(torch, "randn_like", lambda y: torch.sin(torch.arange(y.numel()).view(y.shape) + 0.5))

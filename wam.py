@@ -75,7 +75,7 @@ class WAMConfig:
     heads: int = 4                  # heads of the joint attention
     layers: int = 4                 # joint layers (each expert has a block per layer)
     stem_widths: tuple = (16, 32, 64)  # channels of the observation stem's three stages (64 -> 32 -> 16 -> 8 px);
-                                    # (32, 64, 128) cost 2.5x the stems' FLOPs for no measured success
+                                    # (32, 64, 128) cost 3.9x the stems' FLOPs for no measured gain in success
     video_share: float = 0.25       # share of a training batch whose rows carry the video branch (its loss
                                     # stays, on fewer rows); Joint-WAM's actions read the video: always 1 there
     state_dim: int = 17             # proprioception (measured and commanded pose, gripper, joints)
@@ -436,9 +436,9 @@ class WorldActionModel(nn.Module):
             taus[b], noise[b] = tau, eps
         outs = {b: [] for b in branches}
         for lo, hi in ((0, n_video), (n_video, B)):  # rows with the video branch, then rows without
-            here = [b for b in branches if rows[b] > lo]
             if hi == lo:
                 continue
+            here = [b for b in branches if rows[b] > lo]
             segs = [("obs", obs[lo:hi])] + [(b, noisy[b][lo:hi]) for b in here]
             out, conds, _, _ = self.run(segs, ctx[lo:hi], {b: taus[b][lo:hi] for b in here})
             for b in here:

@@ -204,7 +204,7 @@ class Expert:
             return 1 if e.gripper_command > 0 and np.linalg.norm(e.tcp_pos - handle) < 0.015 else 0
         w = 2 * xarm_env.BLOCK_HALF
         if task == "tower":
-            bottom, middle, top = (f"block_{c}" for c in xarm_env.TOWER)
+            _, middle, top = (f"block_{c}" for c in xarm_env.TOWER)  # the bottom block stays put
             n, h = e.tower_stage(), xarm_env.BLOCK_HALF
             if n == 2:
                 return self._transfer_stage(6, top, w, True, h)
@@ -215,7 +215,8 @@ class Expert:
             body = f"block_{e.target_color}"
             p = e.body_pose(body)[0]
             plate = e.model.body_pos[e.model.body("plate").id]
-            placed = np.linalg.norm(p[:2] - plate[:2]) < 0.05 and abs(p[2] - xarm_env.PLATE_TOP - xarm_env.BLOCK_HALF) < 0.006
+            on_top = abs(p[2] - xarm_env.PLATE_TOP - xarm_env.BLOCK_HALF) < 0.006
+            placed = np.linalg.norm(p[:2] - plate[:2]) < 0.05 and on_top
             return self._transfer_stage(0, body, w, placed, xarm_env.BLOCK_HALF)
         p = e.body_pose("peg")[0]
         hole = e.model.body_pos[e.model.body("fixture").id]

@@ -75,7 +75,7 @@ class WAMConfig:
     heads: int = 4                  # heads of the joint attention
     layers: int = 4                 # joint layers (each expert has a block per layer)
     stem_widths: tuple = (16, 32, 64)  # channels of the observation stem's three stages (64 -> 32 -> 16 -> 8 px);
-                                    # (32, 64, 128) cost 3.9x the stems' FLOPs for no measured gain in success
+                                    # (32, 64, 128) cost 3.9x the stems' FLOPs; no loss measured (with video_share, 2.3 passes)
     video_share: float = 0.25       # share of a training batch whose rows carry the video branch (its loss
                                     # stays, on fewer rows); Joint-WAM's actions read the video: always 1 there
     state_dim: int = 17             # proprioception (measured and commanded pose, gripper, joints)

@@ -70,6 +70,16 @@ def load_dataset(root):
     return [load_episode(p) for p in paths]
 
 
+def file_hash(path):
+    """First 16 hex digits of a file's SHA-256: which checkpoint a result came from."""
+    import hashlib
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()[:16]
+
+
 def save_checkpoint(obj, path):
     import torch
     with atomic_path(path) as tmp:

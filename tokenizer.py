@@ -9,10 +9,8 @@ Pre-training", and the tokenizer loss of "Training Objective", Eq. (1)-(2)).
     (P_{k-1}, l_k) --ForwardDecoder--> o_k         (causal: never sees o_k)
     (detached decoder tokens, l_k) --MaskDecoder--> manipulator / hand mask
 
-The data half of this file turns robot demos, egocentric clips and folders of
-real video into clips of H+1 frames with a per-source frame stride (motion-speed
-alignment) and weighted source sampling (robot clips a set share of the samples; the
-paper ~20%).
+clips.py turns robot demos, egocentric clips and folders of real video into its
+training clips (speed alignment, source rebalancing).
 """
 import math
 import os
@@ -418,6 +416,27 @@ class LatentActionTokenizer(nn.Module):
                     else None)
         self.perc = LPIPSLoss() if cfg.perceptual == "lpips" else None
 
+    @classmethod
+    def from_checkpoint(cls, path):
+        """The tokenizer of a finished run (train.py's runs/<name>/ckpt.pt), in eval mode."""
+        if not os.path.exists(path):
+            raise FileNotFoundError(f"no tokenizer at {path}: train one with python train.py --stage tokenizer")
+        try:
+            state = torch.load(path, map_location="cpu", weights_only=True)
+        except Exception as e:
+            raise ValueError(f"corrupt or unreadable checkpoint {path}: {str(e).strip()[:200]}") from None
+        if not state.get("done", False):
+            raise ValueError(f"tokenizer checkpoint {path} is from an unfinished run; finish it with "
+                             f"python train.py --stage tokenizer")
+        try:
+            model = cls(TokenizerConfig(**state["config"]))
+            model.load_state_dict(state["model"])
+        except (KeyError, TypeError, RuntimeError) as e:
+            reason = " ".join(str(e).split())
+            raise ValueError(f"tokenizer checkpoint {path} does not match this code's tokenizer ({reason[:200]}); "
+                             f"train it again with python train.py --stage tokenizer") from None
+        return model.eval()
+
     def patch_tokens(self, frames):  # (B, T, 3, H, W) -> (B, T, N, D), per frame, no temporal mixing
         B, T = frames.shape[:2]
         return self.encoder(frames.flatten(0, 1)).view(B, T, -1, self.cfg.dim)
@@ -488,155 +507,3 @@ class LatentActionTokenizer(nn.Module):
             terms = (("l1", l1), ("mse", mse), ("perc", perc), ("aux", aux))
             logs = {k: float((x * v).sum() / denom) for k, x in terms}
         return loss, dict(logs, indices=idx)
-
-
-# ----------------------------------------------------------------------------
-# Data: clips with per-source stride (speed alignment) and weighted sampling
-# ----------------------------------------------------------------------------
-@dataclass
-class Source:
-    """Episodes of one video source: frames uint8 (T,H,W,3), masks bool (T,H,W) or None."""
-    name: str
-    episodes: list
-    masks: list
-    stride: int = 1
-    motion: float = float("nan")
-    weight: float = 0.0
-    is_robot: bool = False
-
-
-def motion_speed(episodes, masks, pairs=64, seed=0):
-    """Median per-frame motion (mean Farneback flow magnitude in pixels), over the
-    manipulator/hand mask where masks exist, over the whole frame otherwise."""
-    import cv2
-    rng = np.random.default_rng(seed)
-    vals = []
-    for _ in range(pairs):
-        e = int(rng.integers(len(episodes)))
-        frames = episodes[e]
-        if len(frames) < 2:
-            continue
-        k = int(rng.integers(1, len(frames)))
-        mag = np.linalg.norm(dense_flow(frames[k - 1], frames[k]), axis=-1)
-        region = None
-        if masks is not None and masks[e] is not None:
-            region = masks[e][k - 1] | masks[e][k]
-            region = cv2.dilate(region.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
-        vals.append(float(mag[region].mean()) if region is not None and region.any() else float(mag.mean()))
-    if not vals:
-        raise ValueError("cannot measure motion speed: no episode has 2 or more frames")
-    return float(np.median(vals))
-
-
-def align_and_weight(sources, robot_stride=2, robot_share=0.2):
-    """Speed alignment: stride_s = round(robot_stride * motion_robot / motion_s), so one
-    transition covers about as much motion in every source. Rebalancing: robot sources
-    get `robot_share` of the expected samples, the rest split by their clip counts."""
-    if not sources:
-        raise ValueError("no video sources to train the tokenizer on")
-    robot = [s for s in sources if s.is_robot]
-    for s in sources:
-        if np.isnan(s.motion):
-            s.motion = motion_speed(s.episodes, s.masks)
-    ref = np.mean([s.motion for s in robot]) if robot else None
-    for s in sources:
-        s.stride = robot_stride if (s.is_robot or ref is None) else max(1, int(round(robot_stride * ref / s.motion)))
-    others = [s for s in sources if not s.is_robot]
-    share = robot_share if (robot and others) else (1.0 if robot else 0.0)
-    n_robot = sum(len(s.episodes) for s in robot)
-    n_other = sum(len(s.episodes) for s in others)
-    for s in robot:
-        s.weight = share * len(s.episodes) / n_robot
-    for s in others:
-        s.weight = (1 - share) * len(s.episodes) / n_other
-    return sources
-
-
-class ClipSampler:
-    """Samples clips of `clip_frames` frames at each source's stride; clips past an
-    episode's end are padded with its last frame and their transitions marked invalid.
-    With `flip`, half the clips are mirrored left-right, frames and masks together."""
-
-    def __init__(self, sources, clip_frames, seed=0, flip=False):
-        self.sources, self.T, self.flip = sources, clip_frames, flip
-        self.rng = np.random.default_rng(seed)
-        w = np.array([s.weight for s in sources], dtype=np.float64)
-        if w.sum() <= 0:
-            raise ValueError("source weights sum to zero")
-        self.p = w / w.sum()
-
-    def sample(self, batch):
-        frames, masks, valid, src = [], [], [], []
-        for _ in range(batch):
-            si = int(self.rng.choice(len(self.sources), p=self.p))
-            f, m, v = self.clip(si, *self._random_start(si))
-            if self.flip and self.rng.random() < 0.5:  # a mirrored clip is as plausible a clip
-                f, m = f[:, :, ::-1], m[:, :, ::-1]
-            frames.append(f), masks.append(m), valid.append(v), src.append(si)
-        return self._to_torch(frames, masks, valid, src)
-
-    def _random_start(self, si):
-        s = self.sources[si]
-        lengths = np.array([len(e) for e in s.episodes], dtype=np.float64)
-        e = int(self.rng.choice(len(lengths), p=lengths / lengths.sum()))
-        return e, int(self.rng.integers(len(s.episodes[e])))
-
-    def clip(self, si, e, start):
-        s = self.sources[si]
-        ep, mk = s.episodes[e], s.masks[e] if s.masks is not None else None
-        idx = start + s.stride * np.arange(self.T)
-        real = idx < len(ep)
-        idx = np.minimum(idx, len(ep) - 1)
-        H, W = ep.shape[1:3]
-        m = mk[idx] if mk is not None else np.zeros((self.T, H, W), bool)
-        return ep[idx], m, real[1:]
-
-    @staticmethod
-    def _to_torch(frames, masks, valid, src):
-        f = frames_to_float(np.stack(frames))                                 # (B, T, 3, H, W)
-        return {"frames": f, "masks": torch.from_numpy(np.stack(masks)), "valid": torch.from_numpy(np.stack(valid)),
-                "source": torch.tensor(src)}
-
-
-# ----------------------------------------------------------------------------
-# Held-out evaluation (experiments/tokenizer_probe.py)
-# ----------------------------------------------------------------------------
-@torch.no_grad()
-def evaluate_tokenizer(model, sampler, batches=8, batch_size=32):
-    """Next-frame L1 with the true latent, with latents shuffled across the batch,
-    and copying the previous frame; mask IoU, and that of copying the previous
-    frame's true mask; code usage and perplexity."""
-    model.eval()
-    sums = {"l1_true": 0.0, "l1_shuffled": 0.0, "l1_copy": 0.0, "mask_iou": 0.0, "mask_iou_copy": 0.0}
-    n, n_mask, all_idx = 0, {"mask_iou": 0, "mask_iou_copy": 0}, []
-    for _ in range(batches):
-        b = sampler.sample(batch_size)
-        frames, masks, valid = b["frames"], b["masks"], b["valid"].flatten()
-        idx, latent = model.encode(frames)
-        all_idx.append(idx)
-        prev, target = frames[:, :-1].flatten(0, 1)[valid], frames[:, 1:].flatten(0, 1)[valid]
-        lat = latent.flatten(0, 1)[valid]
-        tok = model.encoder(prev)
-        pred, rtok = model.decoder(prev, tok, lat)
-        perm = torch.randperm(len(lat))
-        pred_s, _ = model.decoder(prev, tok, lat[perm])
-        sums["l1_true"] += float((pred - target).abs().mean((1, 2, 3)).sum())
-        sums["l1_shuffled"] += float((pred_s - target).abs().mean((1, 2, 3)).sum())
-        sums["l1_copy"] += float((prev - target).abs().mean((1, 2, 3)).sum())
-        n += len(lat)
-        if isinstance(model.aux, MaskDecoder) and model.aux.out_channels == 1:
-            logits, _ = model.aux(rtok, lat, pred)
-            t = masks[:, 1:].flatten(0, 1)[valid]
-            for key, hard in (("mask_iou", logits[:, 0] > 0), ("mask_iou_copy", masks[:, :-1].flatten(0, 1)[valid])):
-                u = (hard | t).sum((1, 2))
-                keep = u > 0  # both empty: nothing to score
-                sums[key] += float(((hard & t).sum((1, 2))[keep] / u[keep]).sum())
-                n_mask[key] += int(keep.sum())
-    idx = torch.cat([i.flatten() for i in all_idx])
-    K = model.cfg.codebook_size
-    out = {k: v / max(n, 1) for k, v in sums.items() if not k.startswith("mask_iou")}
-    for k in ("mask_iou", "mask_iou_copy"):
-        out[k] = sums[k] / n_mask[k] if n_mask[k] else float("nan")
-    out["code_usage"] = float((torch.bincount(idx, minlength=K) > 0).float().mean())
-    out["perplexity"] = perplexity(idx, K)
-    return out

@@ -1,36 +1,36 @@
-"""Training: the two-stage recipe of "Training Objective".
+"""Training: the two-stage recipe of "Training Objective", as one pipeline (run()):
 
-  python train.py --stage tokenizer        # Eq. (2): latent action tokenizer on robot + ego video
+  demos, clips -> tokenizer (Eq. 1-2) -> video expert -> [latent expert] -> policy (Eq. 4)
+
+  python train.py --mode lawa              # every stage the policy reads, where missing, then the policy
+  python train.py --stage tokenizer        # the latent action tokenizer on robot + egocentric video
   python train.py --stage video            # video-expert pre-training on action-free video
-  python train.py --mode lawa              # everything missing, then the policy, Eq. (4)
 
-`python train.py --mode lawa` on a fresh clone collects demos (xarm_env), trains
-the tokenizer and the video expert if their checkpoints are missing, then the
-policy, writing runs/lawa/{ckpt.pt, config.json, metrics.jsonl, loss.png}.
-Runs resume from their checkpoint (--resume, on by default) and stop cleanly on
-SIGINT/SIGTERM. torchrun works too (DDP; gloo on CPU, nccl on GPU).
+A run writes runs/<name>/{ckpt.pt, config.json, metrics.jsonl, loss.png}; the policy
+records the hashes of the pre-trained checkpoints it started from. Runs resume from
+their checkpoint (--resume, on by default) and stop cleanly on SIGINT/SIGTERM
+(trainer.py's loop). torchrun works too (DDP; gloo on CPU, nccl on GPU). The data
+(demos, clips, policy samples) is data.py's.
 """
 import argparse
 import dataclasses
 import inspect
 import json
-import math
 import os
-import signal
 import sys
-import time
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
+import data
 import egocentric
 import experts
 import files
 import tokenizer as tok
 import wam
 import xarm_env
+from trainer import EMA, Interrupted, Trainer, ddp_setup
 
 
 @dataclass
@@ -74,8 +74,8 @@ class TrainConfig:
 # The model settings a run may change from the command line, each a flag of its own
 # name (--aux flow, --tau-shift-latent 1); defaults and --help come from the model configs.
 TOKENIZER_FLAGS = ("codebook_size", "aux", "aux_grad", "refresh_threshold", "encoder", "dinov2_dir", "perceptual")
-POLICY_FLAGS = ("tau_shift_latent", "tau_shift_action", "lambda_video", "lambda_latent", "action_regression",
-                "use_proprio", "stem_widths", "video_share")
+POLICY_FLAGS = ("tau_shift_latent", "tau_shift_action", "lambda_video", "lambda_latent",
+                "use_proprio", "stem_widths", "video_share", "latent_lead", "lead_share")
 
 
 def make_config(**settings):
@@ -173,188 +173,6 @@ def run_dir(cfg):
 
 
 # ----------------------------------------------------------------------------
-# Checkpoints, logging, signals
-# ----------------------------------------------------------------------------
-class Interrupted(Exception):
-    """Training stopped early (signal or --stop-after) with a checkpoint to resume from."""
-
-    def __init__(self, by_signal):
-        super().__init__("interrupted")
-        self.by_signal = by_signal
-
-
-class StopFlag:
-    """SIGINT / SIGTERM set a flag; the loop checkpoints at the next step and exits."""
-
-    def __init__(self):
-        self.stop = False
-        self._old = {s: signal.signal(s, self._handler) for s in (signal.SIGINT, signal.SIGTERM)}
-
-    def _handler(self, signum, frame):
-        self.stop = True
-
-    def restore(self):
-        for s, h in self._old.items():
-            signal.signal(s, h)
-
-
-def lr_at(step, total, peak, warmup=100):
-    if step < warmup:
-        return peak * (step + 1) / warmup
-    return peak * (0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * (step - warmup) / max(1, total - warmup))))
-
-
-def plot_losses(metrics_path, png_path, keys):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    rows = [json.loads(l) for l in open(metrics_path)]
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    for k in keys:
-        pts = [(r["step"], r[k]) for r in rows if k in r]
-        if pts:
-            ax.plot(*zip(*pts), label=k)
-    ax.set_xlabel("step"), ax.set_ylabel("loss"), ax.set_yscale("log"), ax.legend(), ax.grid(alpha=0.3)
-    files.save_figure(fig, png_path)
-
-
-def ddp_setup(cfg):
-    """torchrun sets WORLD_SIZE / RANK; returns (rank, world)."""
-    world = int(os.environ.get("WORLD_SIZE", "1"))
-    if world > 1 and not torch.distributed.is_initialized():
-        torch.distributed.init_process_group("nccl" if cfg.device.startswith("cuda") else "gloo")
-    return (torch.distributed.get_rank() if world > 1 else 0), world
-
-
-class Trainer:
-    """The loop shared by the three stages: AdamW, cosine LR, per-step seeding (so
-    a resumed run reproduces an uninterrupted one), NaN guard, atomic checkpoints."""
-
-    def __init__(self, cfg, model, out, extra_state=None, ema=None):
-        self.cfg, self.model, self.out = cfg, model, out
-        self.rank, self.world = ddp_setup(cfg)
-        # Some parameters are idle in some stages (e.g. the action expert in video
-        # pre-training), hence find_unused_parameters.
-        self.ddp = (torch.nn.parallel.DistributedDataParallel(model, find_unused_parameters=True)
-                    if self.world > 1 else model)
-        self.lr = stage_lr(cfg)
-        # foreach: the multi-tensor update (the single-tensor loop's results, bit for bit,
-        # in a few kernel launches instead of a dozen per parameter; not the default on CPU)
-        self.opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=self.lr,
-                                     weight_decay=0.01, foreach=True)
-        self.ema = ema
-        self.step = 0
-        self.interrupted = False
-        self.extra_state = extra_state or {}
-        os.makedirs(out, exist_ok=True)
-        self.ckpt = os.path.join(out, "ckpt.pt")
-        self.metrics = os.path.join(out, "metrics.jsonl")
-        if cfg.resume and os.path.exists(self.ckpt):
-            state = files.load_checkpoint(self.ckpt)
-            model.load_state_dict(state["model"])
-            self.opt.load_state_dict(state["optimizer"])
-            if ema is not None and "ema" in state:
-                ema.load_state_dict(state["ema"])
-            self.step = int(state["step"])
-            self._truncate_metrics()
-        elif self.rank == 0 and os.path.exists(self.metrics):
-            os.remove(self.metrics)
-
-    def _truncate_metrics(self):
-        """Drop metric rows written after the checkpoint we resume from."""
-        if os.path.exists(self.metrics) and self.rank == 0:
-            rows = [l for l in open(self.metrics) if json.loads(l)["step"] <= self.step]
-            files.write_text(self.metrics, "".join(rows))
-
-    def save(self, done=False):
-        if self.rank != 0:
-            return
-        state = {"model": self.model.state_dict(), "optimizer": self.opt.state_dict(), "step": self.step,
-                 "done": done, **self.extra_state}
-        if self.ema is not None:
-            state["ema"] = self.ema.state_dict()
-        files.save_checkpoint(state, self.ckpt)
-
-    def fit(self, total, batch_fn, desc, on_step=None):
-        """batch_fn(step, rng) -> loss, logs. Returns True when all steps ran."""
-        from tqdm import tqdm
-        cfg, stop = self.cfg, StopFlag()
-        bar = tqdm(total=total, initial=self.step, desc=desc, disable=self.rank != 0, dynamic_ncols=True)
-        t0, s0 = time.time(), self.step
-        try:
-            while self.step < total:
-                if stop.stop or (cfg.stop_after and self.step >= cfg.stop_after):
-                    self.save()
-                    print(f"\nstopped at step {self.step}; resume with the same command", file=sys.stderr)
-                    self.interrupted = stop.stop
-                    return False
-                # Per-step seeding: sampling and noise depend only on (seed, rank, step).
-                rng = np.random.default_rng([cfg.seed, self.rank, self.step])
-                torch.manual_seed(cfg.seed * 1_000_003 + self.rank * 7919 + self.step)
-                for g in self.opt.param_groups:
-                    g["lr"] = lr_at(self.step, total, self.lr)
-                self.model.train()
-                loss, logs = batch_fn(self.step, rng)
-                if not torch.isfinite(loss):
-                    raise FloatingPointError(
-                        f"loss is {loss.item()} at step {self.step}; stopped, last good checkpoint kept at {self.ckpt}")
-                self.opt.zero_grad(set_to_none=True)
-                loss.backward()
-                torch.nn.utils.clip_grad_norm_(self.model.parameters(), 1.0)
-                self.opt.step()
-                if self.ema is not None:
-                    self.ema.update(self.model)
-                self.step += 1
-                if on_step is not None:
-                    logs.update(on_step(self.step) or {})
-                sps = (self.step - s0) / max(time.time() - t0, 1e-6)
-                bar.set_postfix(loss=f"{loss.item():.4f}", **{k: f"{v:.3g}" for k, v in logs.items()
-                                                               if k in ("usage", "l1", "perplexity")},
-                                sps=f"{sps:.2f}")
-                bar.update(1)
-                if self.rank == 0 and (self.step % cfg.log_every == 0 or self.step == total):
-                    with open(self.metrics, "a") as f:
-                        f.write(json.dumps({"step": self.step, "loss": loss.item(), "lr": lr_at(self.step - 1, total, self.lr),
-                                            "steps_per_s": sps, **logs}) + "\n")
-                if self.step % cfg.ckpt_every == 0:
-                    self.save()
-            self.save(done=True)
-            return True
-        finally:
-            bar.close()
-            stop.restore()
-
-
-class EMA:
-    """Exponential moving average of the parameters; buffers (the normalisation
-    statistics) are copied as they are, not averaged."""
-    def __init__(self, model, decay):
-        self.decay = decay
-        self.shadow = {k: v.detach().clone() for k, v in model.state_dict().items()}
-        self.params = {k for k, _ in model.named_parameters()}
-
-    @torch.no_grad()
-    def update(self, model):
-        # One fused multi-tensor call each for the parameters: the same arithmetic per
-        # element as a loop of mul_ / add_, without a few hundred small kernel launches.
-        state = model.state_dict()
-        keys = [k for k in state if k in self.params]
-        shadow = [self.shadow[k] for k in keys]
-        torch._foreach_mul_(shadow, self.decay)
-        torch._foreach_add_(shadow, [state[k].detach() for k in keys], alpha=1 - self.decay)
-        for k, v in state.items():
-            if k not in self.params:
-                self.shadow[k].copy_(v)
-
-    def state_dict(self):
-        return self.shadow
-
-    def load_state_dict(self, sd):
-        for k in self.shadow:
-            self.shadow[k].copy_(sd[k])
-
-
-# ----------------------------------------------------------------------------
 # Data
 # ----------------------------------------------------------------------------
 def ensure_data(cfg):
@@ -378,38 +196,11 @@ def ensure_data(cfg):
     return robot, ego
 
 
-def load_sources(robot_dir="data/robot", ego_dir="data/ego", video_dirs=(), split="train", val_fraction=0.1,
-                 ego_fraction=1.0, use_ego=True, camera="base", robot_episodes=None):
-    """Robot base-camera video (with manipulator masks), egocentric clips (hand masks)
-    and real-video folders as sources; the last `val_fraction` of each is held out.
-    `robot_episodes`: the robot demos already loaded from robot_dir (read once)."""
-    sources = []
-
-    def split_eps(items):
-        n_val = max(1, int(round(len(items) * val_fraction))) if len(items) > 1 else 0
-        return items[:len(items) - n_val] if split == "train" else items[len(items) - n_val:]
-
-    robot = split_eps(robot_episodes if robot_episodes is not None else files.load_dataset(robot_dir))
-    sources.append(tok.Source("robot", [e[f"observation.images.{camera}"] for e in robot],
-                              [e[f"observation.masks.{camera}"] for e in robot], is_robot=True))
-    if use_ego and ego_dir and ego_fraction > 0:
-        ego = split_eps(files.load_dataset(ego_dir))
-        ego = ego[:max(1, int(round(len(ego) * ego_fraction)))]
-        sources.append(tok.Source("ego", [e["observation.images.ego"] for e in ego],
-                                  [e["observation.masks.ego"] for e in ego]))
-    for d in video_dirs:
-        vids = split_eps(egocentric.load_video_folder(d))
-        masks = [m for _, m in vids]
-        sources.append(tok.Source(os.path.basename(os.path.normpath(d)), [f for f, _ in vids],
-                                  masks if all(m is not None for m in masks) else None))
-    return [s for s in sources if s.episodes]
-
-
 def video_sources(cfg, robot_stride, robot_share, split="train"):
     robot, ego = ensure_data(cfg)
     dirs = [d for d in cfg.video_dirs.split(",") if d]
-    sources = load_sources(robot, ego, dirs, split=split, ego_fraction=cfg.ego_fraction, use_ego=not cfg.no_ego)
-    return tok.align_and_weight(sources, robot_stride, robot_share)
+    sources = data.load_sources(robot, ego, dirs, split=split, ego_fraction=cfg.ego_fraction, use_ego=not cfg.no_ego)
+    return data.align_and_weight(sources, robot_stride, robot_share)
 
 
 def alignment(sources):
@@ -439,8 +230,8 @@ def train_tokenizer(cfg):
     os.makedirs(out, exist_ok=True)
     files.write_json(os.path.join(out, "config.json"), {"train": resolved(cfg, steps), "tokenizer": asdict(tcfg),
                                                   "sources": aligned})
-    sampler = tok.ClipSampler(sources, tcfg.clip_frames, flip=True)  # half mirrored: the mask head overfits 72 ego clips less
-    trainer = Trainer(cfg, model, out, extra_state={"config": asdict(tcfg), "sources": json.dumps(aligned)})
+    sampler = data.ClipSampler(sources, tcfg.clip_frames, flip=True)  # half mirrored: the mask head overfits 72 ego clips less
+    trainer = Trainer(cfg, model, out, stage_lr(cfg), extra_state={"config": asdict(tcfg), "sources": json.dumps(aligned)})
     bs = batch_size(cfg)
 
     def batch_fn(step, rng):
@@ -460,11 +251,8 @@ def train_tokenizer(cfg):
                 torch.distributed.broadcast(model.nsvq.codebook.data, 0)
             return {"refreshed": n}
 
-    done = trainer.fit(steps, batch_fn, "tokenizer", on_step)
-    if not done:
-        raise Interrupted(trainer.interrupted)
+    out = trainer.run(steps, batch_fn, "tokenizer", ["loss", "l1", "perc", "aux"], on_step)
     if trainer.rank == 0:
-        plot_losses(trainer.metrics, os.path.join(out, "loss.png"), ["loss", "l1", "perc", "aux"])
         tokenizer_preview(model, sources, os.path.join(out, "preview.png"))
     return out
 
@@ -475,7 +263,7 @@ def tokenizer_preview(model, sources, path, n=6):
     the true latent, with a latent shuffled across the batch, predicted and target masks."""
     import cv2
     model.eval()
-    sampler = tok.ClipSampler(sources, 2, seed=1)
+    sampler = data.ClipSampler(sources, 2, seed=1)
     picks = [sampler.clip(i % len(sources), *_start(sampler, i % len(sources))) for i in range(n)]
     frames = tok.frames_to_float(np.stack([p[0] for p in picks]))                     # (n, T, 3, H, W)
     masks = torch.from_numpy(np.stack([p[1] for p in picks]))
@@ -501,23 +289,6 @@ def _start(sampler, si):
     return e, 0
 
 
-def load_tokenizer(path):
-    if not os.path.exists(path):
-        raise FileNotFoundError(f"no tokenizer at {path}: train one with python train.py --stage tokenizer")
-    state = files.load_checkpoint(path)
-    if not state.get("done", False):
-        raise ValueError(f"tokenizer checkpoint {path} is from an unfinished run; finish it with "
-                         f"python train.py --stage tokenizer")
-    try:
-        model = tok.LatentActionTokenizer(tok.TokenizerConfig(**state["config"]))
-        model.load_state_dict(state["model"])
-    except (KeyError, TypeError, RuntimeError) as e:  # e.g. made before the mask head's skip
-        reason = " ".join(str(e).split())
-        raise ValueError(f"tokenizer checkpoint {path} does not match this code's tokenizer ({reason[:200]}); "
-                         f"train it again with python train.py --stage tokenizer") from None
-    return model.eval()
-
-
 # ----------------------------------------------------------------------------
 # Stage 1b: video-expert pre-training on action-free video
 # ----------------------------------------------------------------------------
@@ -534,20 +305,15 @@ def train_video(cfg):
     os.makedirs(out, exist_ok=True)
     files.write_json(os.path.join(out, "config.json"), {"train": resolved(cfg, steps), "wam": asdict(wcfg),
                                                   "sources": alignment(sources)})
-    sampler = tok.ClipSampler(sources, wcfg.video_frames + 1)
-    trainer = Trainer(cfg, model, out, extra_state={"config": asdict(wcfg)})
+    sampler = data.ClipSampler(sources, wcfg.video_frames + 1)
+    trainer = Trainer(cfg, model, out, stage_lr(cfg), extra_state={"config": asdict(wcfg)})
     bs = batch_size(cfg)
 
     def batch_fn(step, rng):
-        f, valid, words = clip_batch(sampler, rng, bs, cfg.device)
+        f, valid, words = data.clip_batch(sampler, rng, bs, cfg.device)
         return trainer.ddp(nhwc({"base": f[:, 0], "words": words, "future": f[:, 1:], "future_valid": valid}))
 
-    done = trainer.fit(steps, batch_fn, "video pre-training")
-    if not done:
-        raise Interrupted(trainer.interrupted)
-    if trainer.rank == 0:
-        plot_losses(trainer.metrics, os.path.join(out, "loss.png"), ["loss", "loss_video"])
-    return out
+    return trainer.run(steps, batch_fn, "video pre-training", ["loss", "loss_video"])
 
 
 def expert_part(key, expert):
@@ -570,21 +336,6 @@ def finished(path):
     return os.path.exists(path) and bool(files.load_checkpoint(path).get("done"))
 
 
-def ensure_stage(cfg, stage, path):
-    """Run `stage` at its defaults first where `path` holds no finished run of it."""
-    if not finished(path):
-        print(f"no finished {stage} run at {path}: running it first", file=sys.stderr)
-        STAGES[stage](dataclasses.replace(cfg, stage=stage, out="", steps=0, lr=0.0, resume=True))
-
-
-def clip_batch(sampler, rng, bs, device):
-    """Action-free clips for the pre-training stages: frames (B, F+1, 3, H, W), their
-    transitions' validity (B, F), and empty instructions (B, 1)."""
-    sampler.rng = rng
-    b = sampler.sample(bs)
-    return b["frames"].to(device), b["valid"].to(device), torch.zeros(bs, 1, dtype=torch.long, device=device)
-
-
 def train_latent(cfg):
     """Pre-train LAWA's latent expert (Eq. (3) for m = lat alone) on the frozen tokenizer's
     latents of action-free clips, robot and egocentric, at the tokenizer's robot share: the
@@ -596,16 +347,14 @@ def train_latent(cfg):
     out = run_dir(cfg)
     steps = cfg.steps or DEFAULT_STEPS[cfg.preset]["latent"]
     tpath, vpath = (os.path.join(cfg.runs, n(cfg), "ckpt.pt") for n in (tokenizer_name, video_name))
-    ensure_stage(cfg, "tokenizer", tpath)
-    ensure_stage(cfg, "video", vpath)
-    tokenizer = load_tokenizer(tpath)
+    tokenizer = tok.LatentActionTokenizer.from_checkpoint(tpath)
     sources = video_sources(cfg, wcfg.video_stride, cfg.robot_share)
     torch.manual_seed(cfg.seed)
     model = wam.WorldActionModel(wcfg).to(cfg.device)
     load_expert(model, vpath, "video")
     for name, p in model.named_parameters():  # only the latent expert learns
         p.requires_grad_(expert_part(name, "latent"))
-    sampler = tok.ClipSampler(sources, wcfg.video_frames + 1, seed=cfg.seed)
+    sampler = data.ClipSampler(sources, wcfg.video_frames + 1, seed=cfg.seed)
     with torch.no_grad():  # the targets' normalisation, from the pre-training mix (the policy keeps it)
         flat = torch.cat([tokenizer.encode(sampler.sample(64)["frames"])[1].reshape(-1, wcfg.code_dim)
                           for _ in range(8)])
@@ -614,78 +363,21 @@ def train_latent(cfg):
     os.makedirs(out, exist_ok=True)
     files.write_json(os.path.join(out, "config.json"), {"train": resolved(cfg, steps), "wam": asdict(wcfg),
                                                   "sources": alignment(sources), "tokenizer": tpath, "video": vpath})
-    trainer = Trainer(cfg, model, out, extra_state={"config": asdict(wcfg), "tokenizer": tpath})
+    trainer = Trainer(cfg, model, out, stage_lr(cfg), extra_state={"config": asdict(wcfg), "tokenizer": tpath})
     bs = batch_size(cfg)
 
     def batch_fn(step, rng):
-        f, valid, words = clip_batch(sampler, rng, bs, cfg.device)
+        f, valid, words = data.clip_batch(sampler, rng, bs, cfg.device)
         with torch.no_grad():
             latent = tokenizer.encode(f)[1]                                            # (B, F, L, d_q)
         return trainer.ddp({"base": f[:, 0], "words": words, "latent": latent, "latent_valid": valid})
 
-    done = trainer.fit(steps, batch_fn, "latent pre-training")
-    if not done:
-        raise Interrupted(trainer.interrupted)
-    if trainer.rank == 0:
-        plot_losses(trainer.metrics, os.path.join(out, "loss.png"), ["loss", "loss_latent"])
-    return out
+    return trainer.run(steps, batch_fn, "latent pre-training", ["loss", "loss_latent"])
 
 
 # ----------------------------------------------------------------------------
 # Stage 2: the policy, Eq. (4)
 # ----------------------------------------------------------------------------
-class PolicyData:
-    """Demos in memory with per-step samples (o_t, c, s_t, z_{t+1:t+H}, l_{t+1:t+H}, a_{t+1:t+H})."""
-
-    def __init__(self, episodes, wcfg, latents=None):
-        self.eps, self.cfg, self.latents = episodes, wcfg, latents
-        self.index = np.array([(e, t) for e, ep in enumerate(episodes) for t in range(len(ep["action"]))])
-
-    def sample(self, rng, batch, augment=0):
-        cfg = self.cfg
-        H, s = cfg.horizon, cfg.video_stride
-        picks = self.index[rng.integers(len(self.index), size=batch)]
-        out = {k: [] for k in ("base", "wrist", "state", "future", "future_valid", "action", "action_valid",
-                               "latent", "latent_valid", "instruction")}
-        for e, t in picks:
-            ep = self.eps[e]
-            T = len(ep["action"])
-            fut = t + s * np.arange(1, cfg.video_frames + 1)
-            out["base"].append(ep["observation.images.base"][t])
-            out["wrist"].append(ep["observation.images.wrist"][t])
-            out["state"].append(ep["observation.state"][t])
-            out["future"].append(ep["observation.images.base"][np.minimum(fut, T - 1)])
-            out["future_valid"].append(fut <= T - 1)
-            a = np.arange(t, t + H)
-            out["action"].append(ep["action"][np.minimum(a, T - 1)])
-            out["action_valid"].append(a <= T - 1)
-            if self.latents is not None:
-                out["latent"].append(self.latents[e][t])
-                out["latent_valid"].append(fut <= T - 1)
-            out["instruction"].append(str(ep["language_instruction"][0]))
-        to = lambda x, dt=torch.float32: torch.as_tensor(np.stack(x), dtype=dt)
-        base, wrist, future = (tok.frames_to_float(np.stack(out[k])) for k in ("base", "wrist", "future"))
-        if augment:  # the same random shift for o_t and its future frames; its own for the wrist
-            base, future = random_shift(torch.cat([base[:, None], future], 1), augment, rng).split([1, cfg.video_frames], 1)
-            base = base[:, 0]
-            wrist = random_shift(wrist[:, None], augment, rng)[:, 0]
-        batch = {"base": base, "wrist": wrist, "state": to(out["state"]), "future": future,
-                 "future_valid": to(out["future_valid"], torch.bool), "action": to(out["action"]),
-                 "action_valid": to(out["action_valid"], torch.bool), "instruction": out["instruction"]}
-        if self.latents is not None:
-            batch["latent"] = to(out["latent"])
-            batch["latent_valid"] = to(out["latent_valid"], torch.bool)
-        return batch
-
-
-def random_shift(x, pad, rng):
-    """x (B, T, 3, H, W): pad by replication, crop back at a random offset per sample."""
-    B, T, C, H, W = x.shape
-    p = F.pad(x.flatten(1, 2), (pad,) * 4, mode="replicate").view(B, T, C, H + 2 * pad, W + 2 * pad)
-    off = rng.integers(0, 2 * pad + 1, size=(B, 2))
-    return torch.stack([p[i, :, :, oy:oy + H, ox:ox + W] for i, (oy, ox) in enumerate(off)])
-
-
 def channels_last(model):
     """The observation stems' convolutions in NHWC, the layout oneDNN's CPU kernels prefer
     (the same weights and arithmetic as NCHW). Training only: inference keeps NCHW, whose
@@ -697,57 +389,22 @@ def channels_last(model):
                       else v for k, v in b.items()}
 
 
-def select_demos(episodes, fraction):
-    """The first `fraction` of each task's demos (at least one per task)."""
-    if not 0 < fraction <= 1:
-        raise ValueError(f"--data-fraction must be in (0, 1], got {fraction}")
-    by_task = {}
-    for ep in episodes:
-        by_task.setdefault(str(ep["task"][0]), []).append(ep)
-    return [ep for eps in by_task.values() for ep in eps[:max(1, int(round(len(eps) * fraction)))]]
-
-
-def clip_index(starts, stride, frames, T):
-    """Frame indices (n, frames) of the clips o_t, o_{t+s}, ... for each start t, clamped at T - 1."""
-    return np.minimum(np.asarray(starts)[:, None] + stride * np.arange(frames)[None], T - 1)
-
-
-@torch.no_grad()
-def latent_targets(tokenizer, episodes, wcfg, batch=256):
-    """l_{t+1:t+H} for every step: the frozen tokenizer's codebook embeddings of the
-    clip o_t, o_{t+s}, ..., o_{t+H} (clamped at the episode's end)."""
-    out = []
-    s, F_ = wcfg.video_stride, wcfg.video_frames
-    for ep in episodes:
-        frames = tok.frames_to_float(ep["observation.images.base"])                  # (T, 3, H, W)
-        T = len(ep["action"])
-        idx = clip_index(np.arange(T), s, F_ + 1, len(frames))
-        lat = [tokenizer.encode(frames[torch.as_tensor(idx[i:i + batch])])[1] for i in range(0, T, batch)]
-        out.append(torch.cat(lat).numpy())                                            # (T, F, L, d_q)
-    return out
-
-
 def train_policy(cfg):
     vocab = instruction_vocabulary()
     tcfg, wcfg = model_configs(cfg, vocab)
     out = run_dir(cfg)
     steps = cfg.steps or DEFAULT_STEPS[cfg.preset]["policy"]
     robot, _ = ensure_data(cfg)
-    episodes = select_demos(files.load_dataset(robot), cfg.data_fraction)
+    episodes = data.select_demos(files.load_dataset(robot), cfg.data_fraction)
     extra = {"config": asdict(wcfg), "train": json.dumps(asdict(cfg))}
     latents = None
     if cfg.mode == "lawa":
         tpath = os.path.join(cfg.runs, tokenizer_name(cfg), "ckpt.pt")
-        ensure_stage(cfg, "tokenizer", tpath)
-        tokenizer = load_tokenizer(tpath)
-        latents = latent_targets(tokenizer, episodes, wcfg)
+        tokenizer = tok.LatentActionTokenizer.from_checkpoint(tpath)
+        latents = data.latent_targets(tokenizer, episodes, wcfg)
         extra["tokenizer"] = tpath
     vpath = os.path.join(cfg.runs, video_name(cfg), "ckpt.pt")
-    if not cfg.no_video_pretrain:
-        ensure_stage(cfg, "video", vpath)
     lpath = os.path.join(cfg.runs, latent_name(cfg), "ckpt.pt")
-    if cfg.mode == "lawa" and cfg.latent_pretrain:
-        ensure_stage(cfg, "latent", lpath)
     torch.manual_seed(cfg.seed)
     model = wam.WorldActionModel(wcfg).to(cfg.device)
     if not cfg.no_video_pretrain:
@@ -767,57 +424,67 @@ def train_policy(cfg):
         model.latent_std.copy_(torch.as_tensor(flat.std(0) + 1e-3))
     os.makedirs(out, exist_ok=True)
     frames = sum(len(ep["action"]) for ep in episodes)
+    used = {"tokenizer": cfg.mode == "lawa", "video": not cfg.no_video_pretrain,
+            "latent": cfg.mode == "lawa" and cfg.latent_pretrain}
+    extra["parents"] = {k: {"path": p, "sha256": files.file_hash(p)}  # which pre-trained parts this policy read
+                        for k, p in (("tokenizer", extra.get("tokenizer")), ("video", vpath), ("latent", lpath)) if used[k]}
     files.write_json(os.path.join(out, "config.json"), {"train": resolved(cfg, steps), "wam": asdict(wcfg),
                                                   "demos": len(episodes), "demo_frames": frames,
-                                                  "passes": steps * batch_size(cfg) / frames})
-    data = PolicyData(episodes, wcfg, latents)
+                                                  "passes": steps * batch_size(cfg) / frames,
+                                                  "parents": extra["parents"]})
+    samples = data.PolicyData(episodes, wcfg, latents)
     nhwc = channels_last(model)
     ema = EMA(model, cfg.ema)
-    trainer = Trainer(cfg, model, out, extra_state=extra, ema=ema)
+    trainer = Trainer(cfg, model, out, stage_lr(cfg), extra_state=extra, ema=ema)
     bs = batch_size(cfg)
 
     def batch_fn(step, rng):
-        b = data.sample(rng, bs, cfg.augment)
+        b = samples.sample(rng, bs, cfg.augment)
         b["words"] = model.words(b.pop("instruction"))
         b = {k: v.to(cfg.device) for k, v in b.items()}
         return trainer.ddp(nhwc(b))
 
-    done = trainer.fit(steps, batch_fn, f"policy {cfg.mode}")
-    if not done:
-        raise Interrupted(trainer.interrupted)
-    if trainer.rank == 0:
-        plot_losses(trainer.metrics, os.path.join(out, "loss.png"), ["loss", "loss_video", "loss_latent", "loss_action"])
-    return out
+    return trainer.run(steps, batch_fn, f"policy {cfg.mode}", ["loss", "loss_video", "loss_latent", "loss_action"])
 
 
-def policy_tokenizer(policy_path, state):
-    """The tokenizer a LAWA policy trained with: its run directory beside the policy's
-    (runs/<mode>/ckpt.pt -> runs/<tokenizer run>/ckpt.pt), wherever the runs now live and
-    whatever the working directory; the recorded path where no such sibling exists."""
-    recorded = state.get("tokenizer")
-    if not recorded:
-        raise ValueError(f"{policy_path} records no tokenizer (not a lawa policy?)")
-    runs = os.path.dirname(os.path.dirname(os.path.abspath(policy_path)))
-    sibling = os.path.join(runs, os.path.basename(os.path.dirname(recorded)), "ckpt.pt")
-    return sibling if os.path.exists(sibling) else recorded
+# ----------------------------------------------------------------------------
+# The pipeline, in order
+# ----------------------------------------------------------------------------
+STAGES = {"tokenizer": train_tokenizer, "video": train_video, "latent": train_latent, "policy": train_policy}
 
 
-def load_policy(path, device="cpu"):
-    """A trained policy (EMA weights) from runs/<mode>/ckpt.pt."""
-    state = files.load_checkpoint(path)
-    try:
-        wcfg = wam.WAMConfig(**state["config"])
-        model = wam.WorldActionModel(wcfg)
-        model.load_state_dict(state.get("ema", state["model"]))
-    except (KeyError, TypeError, RuntimeError) as e:
-        raise ValueError(f"checkpoint {path} does not match this code's WAM config: {str(e).splitlines()[0]}") from None
-    return model.to(device).eval(), state
+def stages_read(cfg):
+    """The stages whose checkpoints cfg.stage starts from, in the pipeline's order."""
+    lawa = cfg.mode == "lawa"
+    reads = {"tokenizer": (), "video": (), "latent": ("tokenizer", "video"),
+             "policy": tuple(s for s, used in (("tokenizer", lawa), ("video", not cfg.no_video_pretrain),
+                                               ("latent", lawa and cfg.latent_pretrain)) if used)}
+    return reads[cfg.stage]
+
+
+def run(cfg):
+    """The pipeline up to cfg.stage, in order:
+
+      demos, clips   the expert's demos and the egocentric clips, made where data/ lacks them
+      tokenizer      Eq. (1)-(2) on action-free video: LAWA's latent targets
+      video          the video expert on action-free video: every mode's starting point
+      latent         (--latent-pretrain) LAWA's latent expert on the tokenizer's latents
+      policy         Eq. (4) on the demos, in the mode asked for
+
+    Each stage cfg.stage reads runs first, at its defaults, where no finished run of it
+    exists; a stage interrupted resumes from its checkpoint. Returns cfg.stage's run directory."""
+    ensure_data(cfg)
+    for stage in stages_read(cfg):
+        before = dataclasses.replace(cfg, stage=stage, out="", steps=0, lr=0.0, resume=True)
+        if not finished(os.path.join(run_dir(before), "ckpt.pt")):
+            print(f"no finished {stage} run at {run_dir(before)}: running it first", file=sys.stderr)
+            STAGES[stage](before)
+    return STAGES[cfg.stage](cfg)
 
 
 # ----------------------------------------------------------------------------
 # Command line
 # ----------------------------------------------------------------------------
-STAGES = {"tokenizer": train_tokenizer, "video": train_video, "latent": train_latent, "policy": train_policy}
 
 
 def field_comments(cls):
@@ -845,10 +512,21 @@ def int_tuple(text):
     return values
 
 
+# Flags --help leaves to --help-advanced: data generation, logging, the rebalancing
+# shares, and every model setting (the ablations' knobs).
+ADVANCED = ("video_dirs", "episodes_per_task", "ego_episodes", "robot_share", "video_robot_share",
+            "no_video_pretrain", "log_every", "ckpt_every", "ema", "augment") + TOKENIZER_FLAGS + POLICY_FLAGS
+
+
 def parse_config(argv=None):
     """Every TrainConfig field, and the model settings in TOKENIZER_FLAGS and
     POLICY_FLAGS, as a flag (--data-fraction 0.1 or --data-fraction=0.1)."""
-    p = argparse.ArgumentParser(description="Train the LAWA tokenizer, video expert or policy.")
+    argv = sys.argv[1:] if argv is None else list(argv)
+    advanced = "--help-advanced" in argv
+    p = argparse.ArgumentParser(description="Train the LAWA tokenizer, video expert or policy "
+                                "(every stage it reads first, where missing).")
+    p.add_argument("--help-advanced", action="help", help="show every flag, the model settings' too, and exit")
+    group = p.add_argument_group("advanced (shown by --help-advanced)")
     own = [f.name for f in dataclasses.fields(TrainConfig) if f.name not in ("tokenizer", "policy")]
     flags = []  # (field, its class's comments)
     for cls, names in ((TrainConfig, own), (tok.TokenizerConfig, TOKENIZER_FLAGS), (wam.WAMConfig, POLICY_FLAGS)):
@@ -857,17 +535,21 @@ def parse_config(argv=None):
     for f, comments in flags:
         flag = "--" + f.name.replace("_", "-")
         text = comments.get(f.name, "").replace("%", "%%")  # argparse formats help with %
+        hidden = f.name in ADVANCED and not advanced
+        where = group if f.name in ADVANCED else p
+        add = (lambda *a, help, **k: where.add_argument(*a, help=argparse.SUPPRESS, **k)) if hidden else where.add_argument
         if f.type in (bool, "bool"):
             # Not BooleanOptionalAction: it reads any flag spelt --no-... as False,
             # which would turn --no-ego into "use ego".
-            p.add_argument(flag, dest=f.name, action="store_true", default=f.default, help=text)
+            add(flag, dest=f.name, action="store_true", default=f.default, help=text)
             if f.default:
-                p.add_argument("--no-" + flag[2:], dest=f.name, action="store_false", help="the opposite of " + flag)
+                add("--no-" + flag[2:], dest=f.name, action="store_false", help="the opposite of " + flag)
         else:
             typ = {"int": int, "float": float, "str": str, "tuple": int_tuple}.get(f.type, f.type) \
                 if isinstance(f.type, str) else {tuple: int_tuple}.get(f.type, f.type)
-            p.add_argument(flag, type=typ, default=f.default, help=text + f" (default: {f.default!r})")
+            add(flag, type=typ, default=f.default, help=text + f" (default: {f.default!r})")
     a = p.parse_args(argv)
+    del a.help_advanced
     cfg = make_config(**vars(a))
     t, w = cfg.tokenizer, cfg.policy
     checks = [(cfg.stage in STAGES, f"unknown --stage {cfg.stage!r}; choose {', '.join(STAGES)}"),
@@ -889,6 +571,8 @@ def parse_config(argv=None):
               (w.lambda_video >= 0, f"--lambda-video must be >= 0, got {w.lambda_video}"),
               (w.lambda_latent >= 0, f"--lambda-latent must be >= 0, got {w.lambda_latent}"),
               (0 < w.video_share <= 1, f"--video-share must be in (0, 1], got {w.video_share}"),
+              (0 <= w.latent_lead < 1, f"--latent-lead must be in [0, 1), got {w.latent_lead}"),
+              (0 <= w.lead_share <= 1, f"--lead-share must be in [0, 1], got {w.lead_share}"),
               (0 <= cfg.robot_share <= 1, f"--robot-share must be in [0, 1], got {cfg.robot_share}"),
               (0 <= cfg.video_robot_share <= 1, f"--video-robot-share must be in [0, 1], got {cfg.video_robot_share}"),
               (cfg.seed >= 0, f"--seed must be >= 0, got {cfg.seed}"),
@@ -904,7 +588,7 @@ def parse_config(argv=None):
 def main(argv=None):
     cfg = parse_config(argv)
     try:
-        out = STAGES[cfg.stage](cfg)
+        out = run(cfg)
     except Interrupted as e:
         return 130 if e.by_signal else 0
     except (FileNotFoundError, ValueError, FloatingPointError) as e:

@@ -1,19 +1,32 @@
-"""The world action model: video, latent-action and action experts joined by one
-masked joint attention (Method, "Latent Action as Intention", "Multi-model Joint
-Attention"), trained with per-branch flow matching (Eq. 3-4), in three modes:
+"""The world action model (Method, "Latent Action as Intention", "Multi-model Joint
+Attention", "Training Objective"): video, latent-action and action experts joined by
+one masked joint attention, trained with per-branch flow matching (Eq. 3-4).
 
   fast   Fast-WAM: trains video + action; at test time denoises actions only.
   joint  Joint-WAM: actions may see the future video; denoises video + actions.
   lawa   LAWA: trains video + latent + action; actions see the latent intention,
          never the video; denoises latent + action with o_t's K/V cached.
 
-Token groups, in sequence order:
-  obs     clean current observation z_t (base + wrist, via a conv stem), language, proprio
-  video   noisy future-video latents z_{t+1:t+H}  (H/video_stride frames)
-  latent  noisy latent actions l_{t+1:t+H}        (H/video_stride transitions x L)
-  action  the noisy action chunk a_{t+1:t+H}
+One sequence, four token groups; each expert has its own weights in every layer and
+all tokens meet in one attention, masked by VISIBILITY (rows attend to columns):
+
+    obs     o_t (base + wrist stems, 2 x 17), language, proprio   [video expert]
+    video   noisy z_{t+1:t+H}, H/2 frames x 16 patches            [video expert]
+    latent  noisy l_{t+1:t+H}, H/2 transitions x L tokens         [latent expert]
+    action  noisy a_{t+1:t+H}, H tokens                           [action expert]
+
+               columns:  obs  video  latent  action
+    rows  obs             x
+          video           x     x
+          latent          x            x
+          action          x    joint  lawa     x
+
+Training (forward): every branch gets its own noise and flow time tau, the loss is
+Eq. (4)'s weighted sum of Eq. (3). Inference (sample): o_t is encoded once; the
+branches the mode denoises are Euler-integrated from tau = 1 (noise) to 0.
 """
 import math
+import os
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -74,24 +87,25 @@ class WAMConfig:
     dim: int = 96                   # token width of every expert
     heads: int = 4                  # heads of the joint attention
     layers: int = 4                 # joint layers (each expert has a block per layer)
-    stem_widths: tuple = (16, 32, 64)  # channels of the observation stem's three stages (64 -> 32 -> 16 -> 8 px);
-                                    # (32, 64, 128) cost 3.9x the stems' FLOPs; no loss measured (with video_share, 2.3 passes)
-    video_share: float = 0.25       # share of a training batch whose rows carry the video branch (its loss
-                                    # stays, on fewer rows); Joint-WAM's actions read the video: always 1 there
+    stem_widths: tuple = (16, 32, 64)  # channels of the observation stem's stages (64 -> 32 -> 16 -> 8 px)
+    video_share: float = 0.25       # share of a training batch's rows that carry the video branch and its
+                                    # loss; 1 in Joint-WAM, whose actions read the video
     state_dim: int = 17             # proprioception (measured and commanded pose, gripper, joints)
-    use_proprio: bool = False       # the state enters as a token and adaLN context (the paper: "when available");
-                                    # off by default: with it, policies continued the motion read from it and memorised layouts
+    use_proprio: bool = False       # the state as a token and adaLN context (the paper: "when available"); off:
+                                    # with it the policies replayed the motion read from it
     action_dim: int = 5             # dx, dy, dz, dyaw, gripper
     tau_shift_video: float = 5.0    # flow-time shift s of the video branch in training (Fast-WAM uses 5)
-    tau_shift_latent: float = 10.0  # flow-time shift s of the latent branch (1 = uniform tau)
-    tau_shift_action: float = 10.0  # flow-time shift s of the action branch: near noise, where o_t must be
-                                    # read (at s = 1 the policies never learned to read their images)
+    tau_shift_latent: float = 10.0  # ... of the latent branch (1 = uniform tau)
+    tau_shift_action: float = 10.0  # ... of the action branch: near noise, where o_t must be read
+    latent_lead: float = 0.0        # LAWA's inference grid: the latent's flow time runs ahead of the action's,
+                                    # tau_lat = max(0, (tau - lead) / (1 - lead)); 0 = one shared grid (the paper gives none)
+    lead_share: float = 0.0         # share of LAWA's training rows whose tau_lat is tied to tau_act by that grid
+                                    # (the pairs inference walks); the other rows draw tau_lat on their own
     lambda_video: float = 1.0       # Eq. (4) weights
     lambda_latent: float = 1.0
     lambda_action: float = 1.0
     denoise_steps: int = 10         # Euler steps at inference
-    action_regression: bool = False  # diagnostic yardstick, not the paper: actions by plain MSE regression (tau = 1, eps = 0)
-    vocab: list = field(default_factory=list)  # instruction words; 0 = <null>, 1 = <unk> (unseen words are dropped; the row keeps checkpoints loadable)
+    vocab: list = field(default_factory=list)  # instruction words (ids from 2; 0 = <null>, 1 = <unk>, unused)
 
     @property
     def video_frames(self):
@@ -117,17 +131,18 @@ def encode_frames(frames, cfg):
     return x
 
 
-def decode_frames(z, cfg):
-    """Inverse of encode_frames (at the pooled resolution): (B, T, N, P) -> (B, T, 3, h, w) in [0, 1]."""
-    B, T, N, _ = z.shape
-    g, p = int(math.isqrt(N)), cfg.video_patch
-    x = z.reshape(B * T, g, g, p, p, 3).permute(0, 5, 1, 3, 2, 4).reshape(B, T, 3, g * p, g * p)
-    return ((x + 1) / 2).clamp(0, 1)
-
-
 def shifted_tau(u, shift):
     """Flow time with shift s: tau = s u / (1 + (s - 1) u); tau = 1 is pure noise."""
     return shift * u / (1 + (shift - 1) * u)
+
+
+def lead_tau(tau, lead):
+    """The latent's flow time on the inference grid where it runs ahead of the action's
+    (flow time tau): clean once tau reaches `lead`. lead = 0 is the identity."""
+    if lead <= 0:
+        return tau
+    x = (tau - lead) / (1 - lead)
+    return x.clamp(min=0) if torch.is_tensor(x) else max(0.0, x)
 
 
 def timestep_embedding(tau, dim):
@@ -298,6 +313,24 @@ class WorldActionModel(nn.Module):
         self._word_index = {w: i + 2 for i, w in enumerate(cfg.vocab)}
         self._mask_cache = {}
 
+    @classmethod
+    def from_checkpoint(cls, path, device="cpu"):
+        """A trained policy (its EMA weights, in eval mode) from train.py's runs/<mode>/ckpt.pt,
+        and the checkpoint's other entries (done, the tokenizer it trained on, its run config)."""
+        if not os.path.exists(path):
+            raise FileNotFoundError(f"checkpoint not found: {path}")
+        try:
+            state = torch.load(path, map_location="cpu", weights_only=True)
+        except Exception as e:
+            raise ValueError(f"corrupt or unreadable checkpoint {path}: {str(e).strip()[:200]}") from None
+        try:
+            model = cls(WAMConfig(**state["config"]))
+            model.load_state_dict(state.get("ema", state["model"]))
+        except (KeyError, TypeError, RuntimeError) as e:
+            raise ValueError(f"checkpoint {path} does not match this code's WAM config: "
+                             f"{str(e).splitlines()[0]}") from None
+        return model.to(device).eval(), {k: v for k, v in state.items() if k not in ("model", "ema", "optimizer")}
+
     # ------------------------------------------------------------------ inputs
     def words(self, instructions):
         """Instructions (list of str or None) -> padded word ids (B, W); 0 pads. A word
@@ -414,8 +447,8 @@ class WorldActionModel(nn.Module):
         if batch.get("action") is not None:
             targets["action"] = batch["action"]
             valid["action"] = batch["action_valid"].float()[..., None]
-        # A video branch with zero weight (the yardstick) is skipped where no other branch
-        # reads it (all but Joint-WAM): the same loss, at half the cost.
+        # A video branch with zero weight (--lambda-video 0) is skipped where no other
+        # branch reads it (all but Joint-WAM): the same loss, at half the cost.
         skip = {"video"} if cfg.lambda_video == 0 and cfg.mode != "joint" else set()
         branches = [b for b in GROUPS[1:] if b in targets and b in TRAIN_BRANCHES[cfg.mode] and b not in skip]
         # The video branch rides on the first n_video rows only where no other branch reads
@@ -427,13 +460,15 @@ class WorldActionModel(nn.Module):
         for b in branches:  # independent noise and flow time per branch
             y = targets[b] = targets[b][:rows[b]]
             valid[b] = valid[b][:rows[b]]
-            eps = torch.randn_like(y)
-            tau = shifted_tau(torch.rand(rows[b], device=y.device), shifts[b])
-            if b == "action" and cfg.action_regression:  # v = -y from a blank input: MSE regression
-                eps, tau = torch.zeros_like(y), torch.ones_like(tau)
-            t = tau.view(-1, *([1] * (y.ndim - 1)))
-            noisy[b] = self.branch_tokens(b, (1 - t) * y + t * eps)                   # y_tau = (1-tau) y + tau eps
-            taus[b], noise[b] = tau, eps
+            noise[b] = torch.randn_like(y)
+            taus[b] = shifted_tau(torch.rand(rows[b], device=y.device), shifts[b])
+        if cfg.lead_share > 0 and "latent" in taus and "action" in taus:
+            # Rows on the inference grid: the latent as far ahead of the action as sampling has it.
+            tied = torch.rand(B, device=obs.device) < cfg.lead_share
+            taus["latent"] = torch.where(tied, lead_tau(taus["action"], cfg.latent_lead), taus["latent"])
+        for b in branches:
+            t = taus[b].view(-1, *([1] * (targets[b].ndim - 1)))
+            noisy[b] = self.branch_tokens(b, (1 - t) * targets[b] + t * noise[b])     # y_tau = (1-tau) y + tau eps
         outs = {b: [] for b in branches}
         for lo, hi in ((0, n_video), (n_video, B)):  # rows with the video branch, then rows without
             if hi == lo:
@@ -462,17 +497,15 @@ class WorldActionModel(nn.Module):
         return {"kv": kv, "n_obs": obs.shape[1], "ctx": ctx, "inputs": (images, words, state)}
 
     @torch.no_grad()
-    def sample(self, images, words, state, use_cache=True, latent_hook=None, generator=None,
-               need_weights=False, steps=None, latent=None, latent_tau=0.0):
-        """Euler-integrate the branches this mode denoises at inference from tau = 1
-        to 0. latent_hook(y) perturbs the model-visible latent state (Table 3).
-        latent: latent actions l (B, F, L, d_q) in codebook units shown in place of the
-        imagined ones at every step, at flow time latent_tau (0: clean, Table 3's oracle;
-        1: as pure noise; None: on the forward path at the action's flow time,
-        (1 - tau) l + tau eps with one eps per chunk), and not denoised.
-        generator: one torch.Generator for the batch, or a list of one per row, so that
-        a row's noise does not depend on which other rows share its batch.
-        Returns {branch: clean sample}, plus last-step attention if asked."""
+    def sample(self, images, words, state, generator=None, steps=None, need_weights=False, use_cache=True,
+               latent_view=None):
+        """Euler-integrate the branches this mode denoises at inference from tau = 1 to 0,
+        o_t encoded once (its K/V cached). generator: one torch.Generator for the batch, or
+        one per row, so that a row's noise does not depend on which rows share its batch.
+        latent_view(i, y, tau) -> (y, tau): what the model is shown in place of the latent
+        state y (B, F*L, d_q) at flow time tau (a float) at step i: Table 3's interventions
+        (evaluate.py); None shows the imagined latent itself.
+        Returns {branch: clean sample}, plus the last step's attention if asked."""
         cfg = self.cfg
         steps = steps or cfg.denoise_steps
         cache = self.encode_observation(images, words, state)
@@ -481,30 +514,27 @@ class WorldActionModel(nn.Module):
                   "latent": (B, cfg.video_frames * cfg.latent_tokens, cfg.code_dim),
                   "action": (B, cfg.horizon, cfg.action_dim)}
         branches = INFER_BRANCHES[cfg.mode]
-        y = {b: gaussian(shapes[b], generator, dev) for b in branches}
-        if latent is not None:
-            if "latent" not in branches:
-                raise ValueError(f"a given latent needs a mode with a latent expert, not {cfg.mode!r}")
-            branches = [b for b in branches if b != "latent"]
-            eps_latent = y["latent"]
-            y["latent"] = ((latent.to(dev) - self.latent_mean) / self.latent_std).flatten(1, 2)  # (B, F*L, d_q)
-        if cfg.action_regression:  # one step from the blank input gives the regressed chunk
-            y["action"], steps = torch.zeros(shapes["action"], device=dev), 1
+        if latent_view is not None and "latent" not in branches:
+            raise ValueError(f"a latent view needs a mode with a latent expert, not {cfg.mode!r}")
+        y = {b: gaussian(shapes[b], generator, dev) for b in branches}                # y_1 = eps
+
+        def flow_time(b, i):  # one loop over the action's t = 1 - i/steps; the latent's runs ahead
+            t = 1.0 - i / steps
+            return lead_tau(t, cfg.latent_lead) if b == "latent" else t
+
+        def dt(b, i):
+            return flow_time(b, i) - flow_time(b, i + 1) if b == "latent" and cfg.latent_lead else 1.0 / steps
+
         weights = None
         for i in range(steps):
-            t_i = 1.0 - i / steps
-            visible = dict(y)
-            if latent is not None and latent_tau is None:  # y_tau of the given l, Eq. (3)'s path
-                visible["latent"] = (1 - t_i) * y["latent"] + t_i * eps_latent
-            if latent_hook is not None and "latent" in visible:
-                visible["latent"] = latent_hook(visible["latent"])
+            shown, tau = dict(y), {b: flow_time(b, i) for b in branches}
+            if latent_view is not None:
+                shown["latent"], tau["latent"] = latent_view(i, y["latent"], tau["latent"])
             last = need_weights and i == steps - 1
-            tau = {b: torch.full((B,), t_i, device=dev) for b in branches}
-            if latent is not None:
-                tau["latent"] = torch.full((B,), t_i if latent_tau is None else float(latent_tau), device=dev)
-            v, w = self.denoise_step(visible, cache, tau, use_cache, last)
+            v, w = self.denoise_step(shown, cache, {b: torch.full((B,), t, device=dev) for b, t in tau.items()},
+                                     use_cache, last)
             weights = w if last else weights
-            y = {**y, **{b: y[b] - (1.0 / steps) * v[b] for b in branches}}  # Euler: dtau = -1/steps
+            y = {b: y[b] - dt(b, i) * v[b] for b in branches}                          # Euler: dtau = -dt
         result = dict(y)
         if "latent" in result:  # back to codebook units; no nearest-code projection
             result["latent"] = (result["latent"] * self.latent_std + self.latent_mean).view(
@@ -561,27 +591,3 @@ def gaussian(shape, generator=None, device="cpu"):
             raise ValueError(f"{len(generator)} generators for a batch of {shape[0]}")
         return torch.stack([torch.randn(shape[1:], generator=g, device=device) for g in generator])
     return torch.randn(shape, generator=generator, device=device)
-
-
-def gaussian_latent_hook(sigma, generator=None):
-    """Table 3, 'Gaussian': isotropic noise of std sigma on the model-visible latent
-    state (in the normalised units the latent expert denoises: unit std per channel)."""
-    return lambda y: y + sigma * gaussian(y.shape, generator, y.device)
-
-
-def shuffle_latent_hook(cfg, generator=None):
-    """Table 3, 'Temporal shuffle': permute the order of the latent transitions, a
-    permutation per row (from its own generator, given a list) at every call."""
-    def permutation(g):
-        perm = torch.randperm(cfg.video_frames, generator=g)
-        return perm.roll(1) if torch.equal(perm, torch.arange(cfg.video_frames)) else perm  # never the identity
-
-    def hook(y):
-        B = y.shape[0]
-        y = y.view(B, cfg.video_frames, cfg.latent_tokens, -1)
-        if isinstance(generator, (list, tuple)):
-            y = torch.stack([row[permutation(g)] for row, g in zip(y, generator)])
-        else:
-            y = y[:, permutation(generator)]
-        return y.reshape(B, cfg.video_frames * cfg.latent_tokens, -1)
-    return hook

@@ -16,6 +16,7 @@ import sys
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # the repository root
+import batched  # noqa: E402
 import evaluate  # noqa: E402
 import xarm_env  # noqa: E402
 
@@ -41,7 +42,7 @@ def main(argv=None):
     p.add_argument("--runs", default="runs")
     p.add_argument("--episodes", type=int, default=50, help="validation episodes from 1,000,000")
     a = p.parse_args(argv)
-    ends, command = {}, evaluate._env_command
+    ends, command = {}, batched._env_command
 
     def reading(envs, options, slot, cmd):  # the rollout loop's env call, reading the env when an episode ends
         r = command(envs, options, slot, cmd)
@@ -51,10 +52,10 @@ def main(argv=None):
         elif cmd[1] == "step" and (r["truncated"] or r["success"] or r["unstable"]):
             ends[env.episode_seed] = episode_end(env)
         return r
-    evaluate._env_command = reading  # in-process envs (workers=0) only
+    batched._env_command = reading  # in-process envs (workers=0) only
     model = evaluate.find_policies(a.runs, [a.mode])[a.mode]
     seeds = range(xarm_env.EVAL_SEED_OFFSET, xarm_env.EVAL_SEED_OFFSET + a.episodes)
-    results = evaluate.rollouts(model, a.task, seeds, workers=0)
+    results = batched.rollouts(model, a.task, seeds, workers=0)
     rows = [{"seed": s, "success": r["success"], "steps": r["steps"], "most_stage": r["stage"], **ends[s]}
             for s, r in zip(seeds, results)]
     for row in rows:

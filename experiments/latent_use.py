@@ -38,9 +38,11 @@ import numpy as np
 import torch
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # the repository root
+import data  # noqa: E402  (after the path: run as python experiments/latent_use.py)
+import evaluate  # noqa: E402
 import experts  # noqa: E402
 import files  # noqa: E402
-import train  # noqa: E402  (after the path: run as python experiments/latent_use.py)
+import tokenizer as tok  # noqa: E402
 import wam  # noqa: E402
 import xarm_env  # noqa: E402
 
@@ -75,9 +77,8 @@ def lawa_actions(model, inputs, variant, latent, generator):
     if variant == "imagined":
         out = model.sample(*inputs, generator=generator)
         return out["action"], ((out["latent"] - model.latent_mean) / model.latent_std).flatten(1, 2)
-    if variant == "noise":  # pure noise, shown as such (tau = 1)
-        return model.sample(*inputs, generator=generator, latent=units(latent), latent_tau=1.0)["action"], None
-    return model.sample(*inputs, generator=generator, latent=units(latent))["action"], None
+    given = evaluate.given_view(model, units(latent), 1.0 if variant == "noise" else 0.0)  # noise: shown as such (tau = 1)
+    return model.sample(*inputs, generator=generator, latent_view=given)["action"], None
 
 
 TAU_BINS = (0.1, 0.3, 0.5, 0.7, 0.9)  # flow times at which tau_bin_losses evaluates Eq. (3)
@@ -139,17 +140,18 @@ def majority_accuracy(codes):
 
 def latent_use(runs, tasks, episodes, samples=3, tokenizer_ckpt="", expert_noise=0.1):
     """{task: {row: error}} for every policy under `runs` and LAWA's variants."""
-    policies = {m: train.load_policy(os.path.join(runs, m, "ckpt.pt")) for m in wam.MODES
+    policies = {m: wam.WorldActionModel.from_checkpoint(os.path.join(runs, m, "ckpt.pt")) for m in wam.MODES
                 if os.path.exists(os.path.join(runs, m, "ckpt.pt"))}
     if "lawa" not in policies:
         raise FileNotFoundError(f"no LAWA policy at {os.path.join(runs, 'lawa', 'ckpt.pt')}: "
                                 f"train one with python train.py --mode lawa --runs {runs}")
     lawa, state = policies["lawa"]
-    tokenizer = train.load_tokenizer(tokenizer_ckpt or train.policy_tokenizer(os.path.join(runs, "lawa", "ckpt.pt"), state))
+    tokenizer = tok.LatentActionTokenizer.from_checkpoint(
+        tokenizer_ckpt or evaluate.policy_tokenizer(os.path.join(runs, "lawa", "ckpt.pt"), state))
     res = {}
     for task in tasks:
         eps, picks = expert_samples(task, episodes, lawa.cfg.horizon, noise=expert_noise)
-        lat = train.latent_targets(tokenizer, eps, lawa.cfg)                           # [(T, F, L, d_q)]
+        lat = data.latent_targets(tokenizer, eps, lawa.cfg)                           # [(T, F, L, d_q)]
         images, words, st, target = batch_inputs(lawa, eps, picks)
         oracle = torch.as_tensor(np.stack([lat[e][t] for e, t in picks])).float()
         oracle = ((oracle - lawa.latent_mean) / lawa.latent_std).flatten(1, 2)          # (B, F*L, d_q)

@@ -9,7 +9,6 @@ episodes; writes the plot.
       --plot results/figures/learning_curve_lawa.png
 """
 import argparse
-import glob
 import os
 import sys
 
@@ -20,19 +19,7 @@ import files  # noqa: E402
 import stats  # noqa: E402
 
 
-def demo_frames(data, fraction):
-    """Frames in the policy's demos: the first `fraction` of each task's episodes, as
-    train.select_demos takes them (only the action arrays are read)."""
-    by_task = {}
-    for path in sorted(glob.glob(os.path.join(data, "robot", "episode_*.npz"))):
-        with np.load(path) as ep:
-            by_task.setdefault(str(ep["task"][0]), []).append(len(ep["action"]))
-    if not by_task:
-        raise FileNotFoundError(f"no demos under {data}/robot")
-    return sum(sum(n[:max(1, int(round(len(n) * fraction)))]) for n in by_task.values())
-
-
-def point(runs, mode, frames=None):
+def point(runs, mode):
     """One curve point: passes over the demos, per-episode records."""
     cfg_path, info_path = os.path.join(runs, mode, "config.json"), os.path.join(runs, "eval", "eval_info.json")
     for p in (cfg_path, info_path):
@@ -40,7 +27,9 @@ def point(runs, mode, frames=None):
             raise FileNotFoundError(f"{p} is missing: train and evaluate {runs} first")
     cfg = files.read_json(cfg_path)
     train = cfg["train"]
-    n = cfg.get("demo_frames") or frames or demo_frames(train["data"], train["data_fraction"])
+    n = cfg.get("demo_frames")
+    if not n:
+        raise ValueError(f"{cfg_path} records no demo_frames (written by train.py's policy stage): train it again")
     recs = [r for r in files.read_json(info_path)["per_episode"] if r["mode"] == mode and r["perturbation"] == "none"]
     if not recs:
         raise ValueError(f"{info_path} holds no unperturbed {mode} episodes")
@@ -73,11 +62,10 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("runs", nargs="+", help="runs directories, one per point, fewest passes first")
     p.add_argument("--mode", default="lawa")
-    p.add_argument("--frames", type=int, default=0, help="demo frames, where config.json does not record them")
     p.add_argument("--plot", default="", help="PNG path for the curve")
     a = p.parse_args(argv)
     try:
-        points = [point(r, a.mode, a.frames or None) for r in a.runs]
+        points = [point(r, a.mode) for r in a.runs]
     except (FileNotFoundError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 1

@@ -67,7 +67,7 @@ def data_ms(wcfg, batch, n=20, data="data/robot"):
     episodes = files.load_dataset(data)
     latents = [np.zeros((len(ep["action"]), wcfg.video_frames, wcfg.latent_tokens, wcfg.code_dim), np.float32)
                for ep in episodes]
-    pdata = train.PolicyData(episodes, wcfg, latents)
+    pdata = data.PolicyData(episodes, wcfg, latents)
     times = []
     for i in range(n):
         t0 = time.perf_counter()

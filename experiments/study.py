@@ -34,23 +34,25 @@ import numpy as np
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # the repository root
 sys.path.insert(0, ROOT)
-import evaluate  # noqa: E402  (after the path: run as python experiments/study.py)
+import batched  # noqa: E402  (after the path: run as python experiments/study.py)
+import evaluate  # noqa: E402
 import files  # noqa: E402
 import stats  # noqa: E402
 import train  # noqa: E402
 import wam  # noqa: E402
 import xarm_env  # noqa: E402
+from experiments import figure4, latency  # noqa: E402
 
 # The study's budgets. "default" is the README's: train.py's default steps (the preset's),
 # 50 test episodes per task, Table 2 at 20; "tiny" is for the tests.
 STUDY_BUDGETS = {
     "default": dict(preset="default", seeds=(0, 1, 2), ablation_seeds=(0,), tasks=xarm_env.TASKS, split="test",
                     episodes=50, perturb_episodes=20, severities=(1.0, 0.5), latency_chunks=30,
-                    latency_batches=(1, evaluate.NUM_ENVS), num_envs=evaluate.NUM_ENVS, workers=evaluate.WORKERS),
+                    latency_batches=(1, batched.NUM_ENVS), num_envs=batched.NUM_ENVS, workers=batched.WORKERS),
     # Envs stepped in-process (workers 0): a worker's start costs more than a 1-episode cell.
     "tiny": dict(preset="tiny", seeds=(0, 1), ablation_seeds=(0,), tasks=("drawer",), split="test", episodes=1,
                  perturb_episodes=1, severities=(1.0,), latency_chunks=3, latency_batches=(1,),
-                 num_envs=evaluate.NUM_ENVS, workers=0),
+                 num_envs=batched.NUM_ENVS, workers=0),
 }
 FEW_SHOT = 0.1
 DATA_SCALE = (0.25, 0.5, 1.0)   # Table 7's shares of the demos
@@ -146,9 +148,13 @@ TRAIN_S = {"tokenizer": 270, "video": 175, "fast": 1100, "joint": 1150, "lawa": 
 EPISODE_S, ORACLE_EPISODE_S = 1.5, 4.0
 
 
-def study(out, budget_name="default", data="data", only=None, readme=None):
+def study(out, budget_name="default", data="data", only=None, readme=None, allow_dirty=False):
     """Train and evaluate every cell (or those named in `only`) and the latency table,
-    then write the report. Finished jobs are skipped, so a rerun resumes."""
+    then write the report. Finished jobs are skipped, so a rerun resumes. Cells come
+    from a committed tree only (unless allow_dirty), so that each names its code."""
+    if _commit().endswith("-dirty") and not allow_dirty:
+        raise ValueError("the working tree has uncommitted changes outside results/ (git status): commit them, "
+                         "so that every cell names the code it came from, or pass --allow-dirty")
     b = STUDY_BUDGETS[budget_name]
     cells, tables, evals = study_plan(b["seeds"], b["ablation_seeds"])
     if only:
@@ -215,7 +221,7 @@ def _train(fields):
     if train.finished(os.path.join(train.run_dir(cfg), "ckpt.pt")):
         return "found"
     try:
-        train.STAGES[cfg.stage](cfg)
+        train.run(cfg)
     except train.Interrupted as e:
         if e.by_signal:
             return "interrupted"
@@ -239,13 +245,23 @@ def _commit():
         return "unknown"
 
 
+def _cpu():
+    """The machine's CPU model (a cell's timings and its float bits belong to it)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            return next((l.split(":", 1)[1].strip() for l in f if l.startswith("model name")), "unknown")
+    except OSError:
+        return "unknown"
+
+
 def _evaluate_cell(name, c, cell_evals, b, run, path):
     """Every table's rollouts of one trained cell, on the same test seeds, into one file."""
     model = evaluate.policy_from(os.path.join(run, "ckpt.pt"))
     seed0, tasks, mode = xarm_env.SPLIT_SEEDS[b["split"]], b["tasks"], c["mode"]
     ev = dict(num_envs=b["num_envs"], workers=b["workers"])
     res = {"cell": c, "split": b["split"], "seed0": seed0, "benchmark_version": xarm_env.BENCHMARK_VERSION,
-           "commit": _commit(), "checkpoint_sha256": model.source["sha256"], "episodes": b["episodes"]}
+           "commit": _commit(), "checkpoint_sha256": model.source["sha256"], "parents": model.source["parents"],
+           "cpu": _cpu(), "episodes": b["episodes"]}
     recs = evaluate.evaluate_success({mode: model}, tasks, b["episodes"], seed0, desc=name, **ev)
     res["success"] = outcomes(recs, seed0, b["episodes"])
     if "table3" in cell_evals:
@@ -262,15 +278,15 @@ def _evaluate_cell(name, c, cell_evals, b, run, path):
     if "figure4" in cell_evals:  # this cell's row of the figure, stacked with the other mode's in the report
         res["figure4"] = name + ".attention.png"
         files.save_image(os.path.join(os.path.dirname(path), res["figure4"]),
-                         evaluate.attention_row(model, tasks, seed0))
+                         figure4.attention_row(model, tasks, seed0))
     files.write_json(path, res)
 
 
 def _latency(b):
     """Table 5 at random init (latency does not depend on the weights), at batch 1 and the
     evaluation's batch."""
-    models = evaluate.latency_models(None)[0]
-    return {f"b{n}": evaluate.latency(models, b["latency_chunks"], n) for n in b["latency_batches"]}
+    models = latency.latency_models(None)[0]
+    return {f"b{n}": latency.latency(models, b["latency_chunks"], n) for n in b["latency_batches"]}
 
 
 # ----------------------------------------------------------------------------
@@ -330,9 +346,26 @@ def paired_contrast(loaded, terms, seeds):
             "interval": f"training seeds ({len(per_seed)})"}
 
 
-def word(ci):
-    """The paper's ordering (contrast > 0) reproduced, not reproduced, or unsettled."""
-    return "reproduced" if ci[0] > 0 else "not reproduced" if ci[1] < 0 else "unsettled"
+VERDICTS = ("reproduced", "smaller than the paper's", "not reproduced", "unsettled", "one seed")
+
+
+def word(ci, paper=None, one_seed=False):
+    """The verdict on the paper's ordering (contrast > 0), from its 95% interval: reproduced
+    (above 0), not reproduced (below 0), smaller than the paper's (it includes 0 and excludes
+    the paper's contrast), unsettled otherwise. Every claim here compares retrained models,
+    so one training seed's interval over episodes gives none: "one seed"."""
+    if one_seed:
+        return "one seed"
+    if ci[0] > 0:
+        return "reproduced"
+    if ci[1] < 0:
+        return "not reproduced"
+    return "smaller than the paper's" if paper is not None and ci[1] < paper else "unsettled"
+
+
+def verdict(c, paper):
+    """word() for a contrast of paired_contrast."""
+    return word(c["ci95"], paper, one_seed=len(c["per_seed"]) == 1)
 
 
 def claims(tables):
@@ -387,10 +420,6 @@ def _fmt(v):
             + " / ".join(f"{x:.1f}" for x in v["per_seed"]) + ")")
 
 
-def _arm(f):
-    return "full data" if f == 1.0 else "few-shot"
-
-
 def _contrast(c):
     """A paired contrast as "+mean [+low, +high]" (points)."""
     return f"{c['mean']:+.1f} [{c['ci95'][0]:+.1f}, {c['ci95'][1]:+.1f}]"
@@ -438,14 +467,6 @@ def report(out, budget_name="default", readme=None):
     md = [f"# {title}\n", made("commit(s) " + (", ".join(commits) or "—")) + "; '—': not run yet.\n"]
     res = {"budget": b, "cells_done": sorted(loaded), "groups": {}, "claims": []}
 
-    # {result: {mode: (ours, paper)}}: the README's rows, for the groups that have run: those of the
-    # tables trained over every seed (1 and 3); the one-seed tables' rows are study.md's only.
-    summary = {}
-
-    def summarise(label, mode, v, paper, extra=""):
-        if v is not None:
-            summary.setdefault(label, {})[mode] = (_fmt(v) + extra, f"{paper}")
-
     contrasts = {}
 
     def contrast(terms):
@@ -465,7 +486,6 @@ def report(out, budget_name="default", readme=None):
         for f in (FEW_SHOT, 1.0):
             g = tables["table1"][(m, f)]
             res["groups"][f"table1/{m}@{f:g}"] = group(g)
-            summarise(f"Table 1, {_arm(f)}", m, group(g), PAPER["table1"][(m, f)])
             rows.append([m, f"{100 * f:g}%"] + [_fmt(group(g, task=t)) for t in tasks]
                         + [_fmt(group(g)), f"{PAPER['table1'][(m, f)]}"])
     section("Table 1: success, few-shot (10% of the demos) and full", ["mode", "demos"] + tasks + ["average", "paper"],
@@ -484,14 +504,11 @@ def report(out, budget_name="default", readme=None):
                 f"{b['perturb_episodes']} episodes per task, mode and perturbation.")
     lawa = tables["table1"][("lawa", 1.0)]
     rows = [["unperturbed", _fmt(group(lawa)), "", f"{PAPER['table3']['unperturbed']}"]]
-    summarise("Table 3: unperturbed", "lawa", group(lawa), PAPER["table3"]["unperturbed"])
     for row in TABLE3_ROWS:  # each row's cost: unperturbed - row, paired on the same episodes
         c = contrast([(1, lawa, ("success",)), (-1, lawa, ("table3", row))])
         cost = ("—" if c is None else
                 f"{_contrast(c)}, over {c['interval']}")
         rows.append([row, _fmt(group(lawa, ("table3", row))), cost, f"{PAPER['table3'].get(row, '')}"])
-        summarise(f"Table 3: {row}", "lawa", group(lawa, ("table3", row)), PAPER["table3"].get(row, ""),
-                  "" if c is None else f"; cost {_contrast(c)}")
     section("Table 3: LAWA's latent state perturbed, or the expert's true future latents (oracle)",
             ["latent input", "LAWA", "cost (unperturbed - row)", "paper"], rows)
     t4 = tables["table4"]
@@ -540,7 +557,7 @@ def report(out, budget_name="default", readme=None):
     if len(tiles) == 2:
         import cv2
         rows_img = [cv2.imread(os.path.join(cell_dir, t))[..., ::-1] for t in tiles]
-        evaluate.write_attention(rows_img, os.path.join(out, "figure4_attention.png"))
+        figure4.write_attention(rows_img, os.path.join(out, "figure4_attention.png"))
         md.append("## Figure 4: attention of the action tokens over the base camera\n\n![Fast-WAM (top) and LAWA "
                   "(bottom) on the same expert-driven states](figure4_attention.png)\n")
     rows = []
@@ -553,14 +570,16 @@ def report(out, budget_name="default", readme=None):
         else:
             each = "; ".join(_contrast({"mean": m, "ci95": ci}) for m, ci in zip(c["per_seed"], c["per_seed_ci95"]))
             rows.append([table, claim, _contrast(c), c["interval"], each if len(c["per_seed"]) > 1 else "",
-                         "" if paper is None else f"{paper:+.1f}", word(c["ci95"])])
+                         "" if paper is None else f"{paper:+.1f}", verdict(c, paper)])
     section("The paper's orderings, paired on the same episodes", ["table", "claim", "ours (points)", "interval over",
                                                                     "each seed (episodes)", "paper", "verdict"], rows,
             "A claim is its contrast in points of success (A - B; Table 4's 'more than': a difference of the two "
             "differences), on the same test episodes: over two or more training seeds a 95% t-interval of the "
             "per-seed contrasts, for one seed a 95% paired bootstrap over episodes (resampled within each task). "
             "'Each seed' gives every training seed's own contrast with that paired bootstrap, in seed order. "
-            "Reproduced: the interval lies above 0; not reproduced: below 0; unsettled: it includes 0.")
+            "Reproduced: the interval lies above 0; not reproduced: below 0; smaller than the paper's: it includes 0 "
+            "and lies below the paper's contrast; unsettled: it includes both; one seed: a single training seed, "
+            "whose interval over episodes says nothing about retraining, so no verdict.")
     timing_path = os.path.join(out, "timing.json")
     if os.path.exists(timing_path):
         timing = files.read_json(timing_path)
@@ -572,7 +591,7 @@ def report(out, budget_name="default", readme=None):
     text = "\n".join(md) + "\n"
     if readme:
         listed = f"{len(commits)} commit(s), listed in `{os.path.basename(os.path.normpath(out))}/study.md`"
-        write_readme_block(readme, _readme_block(f"**{title}.** {made(listed)}.", summary, res))
+        write_readme_block(readme, _readme_block(f"**{title}.** {made(listed)}.", res))
     files.write_text(os.path.join(out, "study.md"), text)
     files.write_json(os.path.join(out, "study.json"), res)
     _plot(out, res["groups"], tables, group)
@@ -584,30 +603,27 @@ README_BEGIN = "<!-- study.py writes from here to its end marker: python experim
 README_END = "<!-- end of study.py's block -->"
 
 
-def _readme_block(header, summary, res):
-    """The README's part of the report: what has run, its groups and the paired orderings."""
+def _readme_block(header, res):
+    """The README's part of the report: the one-line answer, then one row per ordering
+    (the groups' tables are study.md's)."""
     if "timing_h" in res:
         t = res["timing_h"]
         header += (f" Wall-clock of its jobs: {t['train'] + t['eval']:.2f} h (training {t['train']:.2f} h, "
                    f"evaluation {t['eval']:.2f} h).")
     lines = textwrap.wrap(header, 100, break_on_hyphens=False)
-    if summary:
-        lines += ["", "The tables trained over every seed (the others' rows: study.md):", "",
-                  "| result | " + " | ".join(wam.MODES) + " | paper (the row's modes) |",
-                  "|---|" + "---|" * (len(wam.MODES) + 1)]
-    for label, by_mode in summary.items():
-        ours = [by_mode.get(m, ("", ""))[0] for m in wam.MODES]
-        paper = " / ".join(by_mode[m][1] or "—" for m in wam.MODES if m in by_mode)
-        lines.append(f"| {label} | " + " | ".join(ours) + f" | {paper} |")
     run = [c for c in res["claims"] if "mean" in c]
     if run:
-        rest = "" if len(run) == len(res["claims"]) else ", the rest in `results/study.md`"
-        lines += [""] + textwrap.wrap(f"The paper's orderings that have run ({len(run)} of {len(res['claims'])}; "
-                                      f"paired on the same episodes{rest}):", 100) + ["",
-                  "| table | claim | ours (points) | interval over | paper | verdict |", "|---|---|---|---|---|---|"]
+        words = [verdict(c, c["paper"]) for c in run]
+        counts = ", ".join(f"{words.count(w)} {w}" for w in VERDICTS if w in words)
+        rest = "" if len(run) == len(res["claims"]) else ", the rest not run yet"
+        lines += [""] + textwrap.wrap(f"**The answer**: of the paper's {len(res['claims'])} orderings, {len(run)} "
+                                      f"have run{rest}: {counts} (paired on the same episodes; per table: "
+                                      f"`results/study.md`).", 100) + ["",
+                  "| table | claim | ours (points) [95% interval] | over | paper | verdict |",
+                  "|---|---|---|---|---|---|"]
         lines += [f"| {c['table']} | {c['claim']} | {_contrast(c)} | "
-                  f"{c['interval']} | {'' if c['paper'] is None else format(c['paper'], '+.1f')} | "
-                  f"{word(c['ci95'])} |" for c in run]
+                  f"{c['interval'].replace('training seeds', 'seeds').replace('episodes (one seed)', 'episodes')} | "
+                  f"{'' if c['paper'] is None else format(c['paper'], '+.1f')} | {w} |" for c, w in zip(run, words)]
     return "\n".join(lines)
 
 
@@ -661,6 +677,8 @@ def main(argv=None):
     p.add_argument("--cells", default="", help="comma-separated cells of the plan to run (default: all; see --list)")
     p.add_argument("--list", action="store_true", help="print the plan's cells and what each one feeds, and exit")
     p.add_argument("--report", action="store_true", help="only write the report from the finished cells")
+    p.add_argument("--allow-dirty", action="store_true", help="run from a tree with uncommitted changes (the cells "
+                   "record the commit as <hash>-dirty)")
     p.add_argument("--readme", default=None,
                    help="README whose study block the report rewrites ('' for none; default: the repository's "
                         "README.md when --budget default writes to the repository's results/)")
@@ -682,7 +700,7 @@ def main(argv=None):
         if a.report:
             report(a.out, a.budget, a.readme)
             return 0
-        return study(a.out, a.budget, a.data, [c for c in a.cells.split(",") if c], a.readme)
+        return study(a.out, a.budget, a.data, [c for c in a.cells.split(",") if c], a.readme, a.allow_dirty)
     except (FileNotFoundError, ValueError, RuntimeError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 1

@@ -24,34 +24,75 @@ import torch
 import torch.nn.functional as F
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # the repository root
+import data  # noqa: E402
 import files  # noqa: E402
 import tokenizer as tok  # noqa: E402  (after the path: run as python experiments/tokenizer_probe.py)
-import train  # noqa: E402
 import xarm_env  # noqa: E402
+
+
+@torch.no_grad()
+def evaluate_tokenizer(model, sampler, batches=8, batch_size=32):
+    """Next-frame L1 with the true latent, with latents shuffled across the batch,
+    and copying the previous frame; mask IoU, and that of copying the previous
+    frame's true mask; code usage and perplexity."""
+    model.eval()
+    sums = {"l1_true": 0.0, "l1_shuffled": 0.0, "l1_copy": 0.0, "mask_iou": 0.0, "mask_iou_copy": 0.0}
+    n, n_mask, all_idx = 0, {"mask_iou": 0, "mask_iou_copy": 0}, []
+    for _ in range(batches):
+        b = sampler.sample(batch_size)
+        frames, masks, valid = b["frames"], b["masks"], b["valid"].flatten()
+        idx, latent = model.encode(frames)
+        all_idx.append(idx)
+        prev, target = frames[:, :-1].flatten(0, 1)[valid], frames[:, 1:].flatten(0, 1)[valid]
+        lat = latent.flatten(0, 1)[valid]
+        tok = model.encoder(prev)
+        pred, rtok = model.decoder(prev, tok, lat)
+        perm = torch.randperm(len(lat))
+        pred_s, _ = model.decoder(prev, tok, lat[perm])
+        sums["l1_true"] += float((pred - target).abs().mean((1, 2, 3)).sum())
+        sums["l1_shuffled"] += float((pred_s - target).abs().mean((1, 2, 3)).sum())
+        sums["l1_copy"] += float((prev - target).abs().mean((1, 2, 3)).sum())
+        n += len(lat)
+        if isinstance(model.aux, tok.MaskDecoder) and model.aux.out_channels == 1:
+            logits, _ = model.aux(rtok, lat, pred)
+            t = masks[:, 1:].flatten(0, 1)[valid]
+            for key, hard in (("mask_iou", logits[:, 0] > 0), ("mask_iou_copy", masks[:, :-1].flatten(0, 1)[valid])):
+                u = (hard | t).sum((1, 2))
+                keep = u > 0  # both empty: nothing to score
+                sums[key] += float(((hard & t).sum((1, 2))[keep] / u[keep]).sum())
+                n_mask[key] += int(keep.sum())
+    idx = torch.cat([i.flatten() for i in all_idx])
+    K = model.cfg.codebook_size
+    out = {k: v / max(n, 1) for k, v in sums.items() if not k.startswith("mask_iou")}
+    for k in ("mask_iou", "mask_iou_copy"):
+        out[k] = sums[k] / n_mask[k] if n_mask[k] else float("nan")
+    out["code_usage"] = float((torch.bincount(idx, minlength=K) > 0).float().mean())
+    out["perplexity"] = tok.perplexity(idx, K)
+    return out
 
 
 def tokenizer_metrics(path, data="data", batches=8):
     """The metrics of the module docstring for the tokenizer checkpoint at `path`, on the
     mix it was trained on and per source; then the action probe and its baselines."""
-    model = train.load_tokenizer(path)
+    model = tok.LatentActionTokenizer.from_checkpoint(path)
     state = files.load_checkpoint(path)
     trained = json.loads(state.get("sources", "{}"))
     episodes = files.load_dataset(os.path.join(data, "robot"))  # read once: the val clips and the probe
-    sources = train.load_sources(os.path.join(data, "robot"), os.path.join(data, "ego"), split="val",
+    sources = data.load_sources(os.path.join(data, "robot"), os.path.join(data, "ego"), split="val",
                                  use_ego="ego" in trained, robot_episodes=episodes)
     for s in sources:  # the strides and weights the tokenizer was trained with
         if s.name in trained:
             s.stride, s.weight = trained[s.name]["stride"], trained[s.name]["weight"]
         else:
             s.weight = 1.0 / len(sources)
-    sampler = tok.ClipSampler(sources, model.cfg.clip_frames, seed=123)
+    sampler = data.ClipSampler(sources, model.cfg.clip_frames, seed=123)
     torch.manual_seed(0)
-    res = tok.evaluate_tokenizer(model, sampler, batches=batches)
+    res = evaluate_tokenizer(model, sampler, batches=batches)
     res["sources"] = {}
     for s in sources:  # the same metrics per source: the policy only ever sees robot clips
         torch.manual_seed(0)
-        one = tok.ClipSampler([dataclasses.replace(s, weight=1.0)], model.cfg.clip_frames, seed=123)
-        res["sources"][s.name] = tok.evaluate_tokenizer(model, one, batches=batches)
+        one = data.ClipSampler([dataclasses.replace(s, weight=1.0)], model.cfg.clip_frames, seed=123)
+        res["sources"][s.name] = evaluate_tokenizer(model, one, batches=batches)
     torch.manual_seed(0)  # the untrained baseline: the same architecture at its initialisation
     untrained = tok.LatentActionTokenizer(model.cfg).eval()
     codes = transition_codes(model, episodes)  # the hard latents, encoded once for the probe and the code rows
@@ -161,7 +202,7 @@ def probe_clips(ep, stride, frames_per_clip):
     latent targets are made of), and those t: only transitions inside the episode."""
     T = len(ep["action"])
     ts = np.arange(0, T - stride, PROBE_EVERY)
-    idx = train.clip_index(ts, stride, frames_per_clip, T)
+    idx = data.clip_index(ts, stride, frames_per_clip, T)
     frames = tok.frames_to_float(ep["observation.images.base"])
     return frames[torch.as_tensor(idx)], ts                                            # (n, F, 3, H, W)
 

@@ -1,4 +1,4 @@
-"""Batched evaluation (evaluate.rollouts, policy_chunks, EnvPool) and the paired
+"""Batched evaluation (batched.rollouts, policy_chunks, EnvPool; evaluate.rollout is one of its slots) and the paired
 statistics (paired_difference, mcnemar_exact, seed_interval, --compare): each checked
 against a known answer."""
 import json
@@ -7,7 +7,9 @@ import numpy as np
 import pytest
 import torch
 
+import batched
 import evaluate
+import files
 import stats
 import train
 import wam
@@ -37,9 +39,9 @@ def test_a_rows_chunk_does_not_depend_on_its_batch(mode):
     obs = [{"base": rng.integers(0, 256, (64, 64, 3), dtype=np.uint8), "wrist": rng.integers(0, 256, (64, 64, 3), dtype=np.uint8),
             "state": rng.normal(size=17).astype(np.float32), "instruction": "put the red block on the plate"}
            for _ in range(20)]
-    hook = evaluate.latent_hooks(m.cfg)["shuffle" if mode == "lawa" else "unperturbed"]
-    call = lambda idx: evaluate.policy_chunks(m, [obs[i] for i in idx], [torch.Generator().manual_seed(100 + i)
-                                                                          for i in idx], hook)
+    view = evaluate.LATENT_VIEWS["shuffle"](m, 1.0) if mode == "lawa" else None
+    call = lambda idx: batched.policy_chunks(m, [obs[i] for i in idx], [torch.Generator().manual_seed(100 + i)
+                                                                         for i in idx], view)
     ref = {j: call([j])[0] for j in range(6)}
     assert np.abs(ref[0]).max() > 1e-3 and not np.array_equal(ref[0], ref[1])  # the chunks are not trivially equal
     for idx in ([0, 1], [2, 0, 1], [7, 8, 9, 10, 5, 4], [3, 2, 1, 0, 5], list(range(19, 5, -1)) + [1, 0]):
@@ -75,15 +77,19 @@ def test_outcomes_do_not_depend_on_num_envs_or_workers(tiny_runs):
     end) and with the envs stepped in two worker processes; with a latent intervention."""
     model = evaluate.find_policies(str(tiny_runs), ["lawa"])["lawa"]
     seeds = [xarm_env.EVAL_SEED_OFFSET + i for i in range(4)]
-    hook = evaluate.latent_hooks(model.cfg)["gaussian"]
+    view = evaluate.LATENT_VIEWS["gaussian"](model, 1.0)
     runs = {}
     for n, workers in ((1, 0), (3, 0), (3, 2)):
         timing = {}
-        res = evaluate.rollouts(model, "drawer", seeds, latent_hook=hook, num_envs=n, workers=workers, timing=timing)
+        res = batched.rollouts(model, "drawer", seeds, latent_view=view, num_envs=n, workers=workers, timing=timing)
         runs[(n, workers)] = [{k: v for k, v in r.items() if k != "frames"} for r in res]
-        assert timing["policy_rows"] == sum(-(-r["steps"] // evaluate.EXEC_STEPS) for r in res)
+        assert timing["policy_rows"] == sum(-(-r["steps"] // batched.EXEC_STEPS) for r in res)
         assert timing["policy_calls"] < timing["policy_rows"] or n == 1
     assert runs[(1, 0)] == runs[(3, 0)] == runs[(3, 2)]
+    env = xarm_env.make_env("drawer", masks=False)  # the written-out loop: one slot of the batched one
+    alone = [evaluate.rollout(model, env, s, latent_view=view) for s in seeds[:2]]
+    env.close()
+    assert [{k: v for k, v in r.items() if k != "frames"} for r in alone] == runs[(1, 0)][:2]
 
 
 def test_mcnemar_and_paired_difference_known_answers():
@@ -141,7 +147,7 @@ def test_eval_info_names_its_provenance(tiny_runs, tmp_path):
     assert [r["seed"] for r in info["per_episode"]] == [xarm_env.TEST_SEED_OFFSET, xarm_env.TEST_SEED_OFFSET + 1]
     assert info["split"] == "test" and info["benchmark_version"] == xarm_env.BENCHMARK_VERSION and info["num_envs"] == 2
     ck = info["checkpoints"]["fast"]
-    assert ck["path"].endswith("fast/ckpt.pt") and ck["sha256"] == evaluate.file_hash(ck["path"]) and len(ck["sha256"]) == 16
+    assert ck["path"].endswith("fast/ckpt.pt") and ck["sha256"] == files.file_hash(ck["path"]) and len(ck["sha256"]) == 16
     assert info["wall_s"] >= info["timing"]["policy_s"] + info["timing"]["env_s"] - 0.5
     assert info["timing"]["render_s"] <= info["timing"]["env_s"]
     p = run_script("evaluate.py", "--runs", str(tiny_runs), "--seed", "2999999", "--episodes", "2", check=False)

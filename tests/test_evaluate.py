@@ -2,7 +2,6 @@
 arithmetic; the latency harness."""
 import json
 import os
-import time
 
 import cv2
 import numpy as np
@@ -12,7 +11,7 @@ import torch
 import evaluate
 import experts
 import files
-from experiments import hand_off, heading, learning_curve, study, tokenizer_probe
+from experiments import figure4, hand_off, heading, latency, learning_curve, study, tokenizer_probe
 import stats
 import tokenizer
 import wam
@@ -33,7 +32,7 @@ def test_latency_harness_measures_what_it_says(monkeypatch):
     """On a simulated clock (a loaded machine cannot disturb it): the median of the
     timed calls, the slow warm-up calls and a stray outlier left out, calls interleaved."""
     clock, calls = [0.0], []
-    monkeypatch.setattr(evaluate.time, "perf_counter", lambda: clock[0])
+    monkeypatch.setattr(latency.time, "perf_counter", lambda: clock[0])
 
     def fn(name, seconds):
         def call():
@@ -41,7 +40,7 @@ def test_latency_harness_measures_what_it_says(monkeypatch):
             n = calls.count(name)
             clock[0] += seconds * (50 if n <= 2 else 20 if n == 7 else 1)  # 2 slow warm-ups, one outlier
         return call
-    res = evaluate.measure_latency({"a": fn("a", 0.01), "b": fn("b", 0.03)}, n=10, warmup=2)
+    res = latency.measure_latency({"a": fn("a", 0.01), "b": fn("b", 0.03)}, n=10, warmup=2)
     assert res == {"a": pytest.approx(10.0), "b": pytest.approx(30.0)}
     assert calls == ["a", "b"] * 12  # round-robin: a drifting machine affects both alike
 
@@ -49,11 +48,11 @@ def test_latency_harness_measures_what_it_says(monkeypatch):
 def test_latency_compiled_row_leaves_the_models_eager(monkeypatch):
     """Table 5 loads each policy once for all its rows; a compiled row must not leak its
     compiled denoising step into the rows timed after it."""
-    models, source = evaluate.latency_models("/nonexistent")
+    models, source = latency.latency_models("/nonexistent")
     assert set(source) == set(wam.MODES) and set(source.values()) == {"random init"}
     compiled = []
-    monkeypatch.setattr(evaluate.torch, "compile", lambda fn, **kw: compiled.append(fn) or fn)
-    res = evaluate.latency(models, n=1, batch=1, compiled=True)
+    monkeypatch.setattr(latency.torch, "compile", lambda fn, **kw: compiled.append(fn) or fn)
+    res = latency.latency(models, n=1, batch=1, compiled=True)
     assert len(compiled) == 3 and "fast_gflop" not in res and res["lawa_ms"] > 0
     assert all("denoise_step" not in m.__dict__ for m in models.values())
 
@@ -85,8 +84,8 @@ def test_success_table_outputs_and_determinism(tiny_runs, tmp_path):
 
 
 def test_latency_option(tmp_path):
-    p = run_script("evaluate.py", "--latency", "--latency-chunks", "5", "--latency-batch", "2", "--runs",
-                   "/nonexistent", "--json", "--out", str(tmp_path))
+    p = run_script("experiments/latency.py", "--chunks", "5", "--batch", "2", "--runs", "/nonexistent", "--json",
+                   "--out", str(tmp_path))
     res = _last_json(p)
     assert set(res) == {"b1", "b2"}
     keys = {f"{m}_{u}" for m in ("fast", "joint", "lawa") for u in ("ms", "gflop", "obs_ms", "step_ms", "step_ops")}
@@ -138,7 +137,8 @@ def test_perturb_and_interventions(tiny_runs, tmp_path):
 
 
 def test_imagine_and_tokenizer(tiny_runs, tiny_data, tmp_path):
-    p = run_script("evaluate.py", "--runs", str(tiny_runs), "--tasks", "pick_place", "--imagine", "--out", str(tmp_path))
+    p = run_script("experiments/figure4.py", "--runs", str(tiny_runs), "--tasks", "pick_place", "--out",
+                   str(tmp_path / "imagine"))
     assert (tmp_path / "imagine" / "imagine_pick_place.mp4").exists()
     assert (tmp_path / "imagine" / "attention.png").exists()
     import cv2
@@ -397,7 +397,6 @@ def test_missing_and_corrupt_checkpoints(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("args,message", [
-    (["--latency", "--latency-chunks", "0"], "--latency-chunks and --latency-batch must be >= 1"),
     (["--latent-intervention", "gaussian", "--sigma=-1"], "--sigma must be >= 0"),
     (["--perturb", "light", "--severity", "2"], "--severity must be in [0, 1]"),
     (["--videos=-1"], "--videos must be >= 0"),
@@ -410,10 +409,16 @@ def test_bad_ranges_fail_with_one_line_before_any_work(args, message, capsys, tm
     assert e.value.code == 2 and message in capsys.readouterr().err.strip().splitlines()[-1]
 
 
+def test_latency_bad_counts_fail_with_one_line(capsys):
+    with pytest.raises(SystemExit) as e:
+        latency.main(["--chunks", "0"])
+    assert e.value.code == 2 and "--chunks and --batch must be >= 1" in capsys.readouterr().err.strip().splitlines()[-1]
+
+
 def test_figure4_shows_every_policy_the_same_expert_driven_state():
     """Figure 4's maps are drawn on one state per task, reached by the scripted expert
     (not by each policy's own rollout), so Fast-WAM's and LAWA's rows look at the same scene."""
-    a, b = (evaluate.expert_state("pick_place", xarm_env.TEST_SEED_OFFSET) for _ in range(2))
+    a, b = (figure4.expert_state("pick_place", xarm_env.TEST_SEED_OFFSET) for _ in range(2))
     assert np.array_equal(a["base"], b["base"]) and np.array_equal(a["state"], b["state"])
     env = xarm_env.make_env("pick_place")
     start, _ = env.reset(seed=xarm_env.TEST_SEED_OFFSET)
@@ -466,7 +471,10 @@ def test_study_claims_known_answers():
     c = study.paired_contrast(loaded, [(1, ["B"], S), (-1, ["A"], S)], seeds=3)
     assert c["mean"] == -100 and study.word(c["ci95"]) == "not reproduced"
     c = study.paired_contrast(loaded, [(1, ["A"], S), (-1, ["A"], S)], seeds=1)
-    assert c["ci95"] == [0, 0] and study.word(c["ci95"]) == "unsettled"
+    assert c["ci95"] == [0, 0] and study.word(c["ci95"]) == "unsettled" and study.verdict(c, 5.0) == "one seed"
+    # The four words: above 0; below 0; including 0 but below the paper's contrast; otherwise.
+    assert [study.word(ci, 10.0) for ci in ([1, 20], [-9, -1], [-3, 8], [-3, 12])] == [
+        "reproduced", "not reproduced", "smaller than the paper's", "unsettled"]
     # Three training seeds whose contrasts are +10, +20, +30: the seed-level t-interval,
     # 20 +- 4.303 * 10 / sqrt(3), includes 0.
     grid = lambda k: _cell({"a": [1] * k + [0] * (10 - k)})
@@ -510,13 +518,13 @@ def test_study_report_table3_costs(tmp_path):
     # The README's block: only the groups that ran, the text around it kept.
     text = readme.read_text()
     assert text.startswith(f"# Top\n{study.README_BEGIN}\n") and text.endswith(f"{study.README_END}\n## Tests\n")
-    assert "stale" not in text and "| Table 3: gaussian |  |  | 25.0; cost +50.0 [" in text
+    assert "stale" not in text and "| gaussian | 25.0 |" not in text  # the groups' tables: study.md's
     assert f"cells, at 1 commit(s), listed in `{tmp_path.name}/study.md`." in text and "at commit(s) c." in md  # the hashes: study.md only
-    assert "| Table 1, full data |  |  | 75.0 | 80.8 |" in text and "few-shot" not in text
-    # A one-seed table's row is study.md's only; its paired ordering is the README's too.
     assert "| lawa | 100% | 50.0 | 75.0 |" in md and "without ego |" not in text
-    assert "| Table 4 | ego helps lawa, full | +25.0 [" in text
+    # Every ordering that ran is the README's, with its verdict: one seed gives none.
+    assert "| Table 4 | ego helps lawa, full | +25.0 [" in text and "| episodes | +4.5 | one seed |" in text
     assert "| Table 3 | unperturbed > gaussian | +50.0 [" in text and "lawa > fast" not in text
+    assert "**The answer**: of the paper's" in text and "have run, the rest not run yet: " in text
     readme.write_text("# no block\n")
     with pytest.raises(ValueError, match="needs one study block"):
         study.report(str(tmp_path), "tiny", readme=str(readme))
@@ -526,13 +534,20 @@ def test_study_report_table3_costs(tmp_path):
     assert not (tmp_path / "runs").exists()
 
 
+def test_study_refuses_a_tree_with_uncommitted_changes(monkeypatch, tmp_path):
+    monkeypatch.setattr(study, "_commit", lambda: "abc1234-dirty")
+    with pytest.raises(ValueError, match="uncommitted changes"):
+        study.study(str(tmp_path), "tiny")
+    assert not (tmp_path / "cells").exists()  # refused before any work
+
+
 def test_study_runs_and_resumes(tiny_data, tmp_path):
     """Two cells of the plan (LAWA and Fast-WAM, full data, seed 0) through every job kind:
     pre-training, training, Table 1's success, Table 2's perturbations, Table 3's rows,
     Figure 4, latency, and the report with its paired claims."""
     out = tmp_path / "results"
     two = ["lawa_data1_seed0", "fast_data1_seed0"]
-    args = ("--data", str(tiny_data), "--out", str(out), "--cells", ",".join(two))
+    args = ("--data", str(tiny_data), "--out", str(out), "--cells", ",".join(two), "--allow-dirty")
     run_script("experiments/study.py", "--budget", "tiny", *args, timeout=900)
     for f in ("study.md", "study.json", "study.png", "figure4_attention.png"):
         assert (out / f).exists(), f
@@ -541,6 +556,8 @@ def test_study_runs_and_resumes(tiny_data, tmp_path):
     assert lawa["split"] == "test" and lawa["seed0"] == xarm_env.TEST_SEED_OFFSET
     assert set(lawa["success"]) == {"drawer"} and lawa["success"]["drawer"] in ([0], [1])
     assert set(lawa["table3"]) == set(study.TABLE3_ROWS) and "table3" not in fast
+    assert set(lawa["parents"]) == {"tokenizer", "video"} and set(fast["parents"]) == {"video"}  # hashed provenance
+    assert lawa["parents"]["video"]["sha256"] == fast["parents"]["video"]["sha256"] and lawa["cpu"]
     for c in (lawa, fast):
         assert set(c["table2"]["1"]) == set(xarm_env.PERTURBATIONS) and c["figure4"].endswith(".attention.png")
     res = json.load(open(out / "study.json"))
@@ -570,46 +587,45 @@ def test_study_runs_and_resumes(tiny_data, tmp_path):
 class _ScriptedPolicy:
     """Stands in for a WAM in rollout(): the privileged expert, or 'close at once'."""
 
-    def __init__(self, envs, close_at_once=False):
-        self.envs, self.close_at_once, self.expert = envs, close_at_once, None
+    def __init__(self, env, close_at_once=False):
+        self.env, self.close_at_once, self.expert = env, close_at_once, None
 
     def predict_action_chunk(self, obs, instruction, **kw):
         if self.close_at_once:
             return np.array([[[0, 0, 0, 0, 1.0]]], np.float32)
-        if self.expert is None:
-            self.expert = experts.Expert(self.envs[-1])
+        if self.expert is None:  # made after rollout's reset, from the episode's scene
+            self.expert = experts.Expert(self.env)
         return self.expert.act()[None, None]
 
 
-def test_grasp_diagnostics_measure_the_first_closing(monkeypatch):
-    envs = []
-    make = xarm_env.make_env
-    monkeypatch.setattr(xarm_env, "make_env", lambda *a, **k: envs.append(make(*a, **k)) or envs[-1])
+def test_grasp_diagnostics_measure_the_first_closing():
     seed = 1_000_003
     # Closing at once, without moving: the miss is the initial distance, nothing is carried.
-    env = make("pick_place")
+    env = xarm_env.make_env("pick_place", masks=False)
     env.reset(seed=seed)
     d0 = 1000 * np.linalg.norm(env.tcp_pos[:2] - env.grasp_target()[:2])
-    r = evaluate.rollout(_ScriptedPolicy(envs, close_at_once=True), "pick_place", seed, exec_steps=1)
+    r = evaluate.rollout(_ScriptedPolicy(env, close_at_once=True), env, seed, exec_steps=1)
     assert abs(r["close_xy_mm"] - d0) < 0.2 and r["moved_mm"] < 5 and not r["success"]
+    env.close()
     # The expert closes on its target and carries it.
     for task in ("pick_place", "drawer"):
-        r = evaluate.rollout(_ScriptedPolicy(envs), task, seed, exec_steps=1)
+        env = xarm_env.make_env(task, masks=False)
+        r = evaluate.rollout(_ScriptedPolicy(env), env, seed, exec_steps=1)
+        env.close()
         assert r["success"] and r["close_xy_mm"] < 6 and r["moved_mm"] >= 20, (task, r)
     rec = {"mode": "fast", "task": "drawer", "success": True, **{k: r[k] for k in ("close_xy_mm", "moved_mm")}}
     table = evaluate.table([rec], "Success")
     assert "| fast | 100.0 | 100.0 [" in table and f"| {r['close_xy_mm']:.0f} mm, 100% |" in table
 
 
-def test_tower_stage_is_recorded_and_tabled(monkeypatch):
+def test_tower_stage_is_recorded_and_tabled():
     """The expert driven through the rollout loop builds the whole tower: stage 2; the table's
     tower line counts the episodes whose first placement ever stood."""
-    envs = []
-    make = xarm_env.make_env
-    monkeypatch.setattr(xarm_env, "make_env", lambda *a, **k: envs.append(make(*a, **k)) or envs[-1])
-    r = evaluate.rollout(_ScriptedPolicy(envs), "tower", 1_000_001, exec_steps=1)
+    env = xarm_env.make_env("tower", masks=False)
+    r = evaluate.rollout(_ScriptedPolicy(env), env, 1_000_001, exec_steps=1)
     assert r["success"] and r["stage"] == 2 and r["moved_mm"] >= 20
-    r0 = evaluate.rollout(_ScriptedPolicy(envs, close_at_once=True), "tower", 1_000_001, exec_steps=1)
+    r0 = evaluate.rollout(_ScriptedPolicy(env, close_at_once=True), env, 1_000_001, exec_steps=1)
+    env.close()
     assert not r0["success"] and r0["stage"] == 0
     recs = [{"mode": "lawa", "task": "tower", "success": False, "close_xy_mm": 5.0, "moved_mm": 30.0, "stage": s}
             for s in (1, 0, 0, 0)]

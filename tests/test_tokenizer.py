@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 import torch
 
+import data
 import egocentric
 import files
 import tokenizer as tok
-import train
+from experiments import tokenizer_probe
 
 
 def tiny_cfg(**kw):
@@ -129,22 +130,22 @@ def _moving_square(speed, frames=40, n=6):
 
 
 def test_speed_alignment_and_rebalancing():
-    robot = tok.Source("robot", *_moving_square(4), is_robot=True)
-    ego = tok.Source("ego", *_moving_square(1, n=30))
-    tok.align_and_weight([robot, ego], robot_stride=2, robot_share=0.2)
+    robot = data.Source("robot", *_moving_square(4), is_robot=True)
+    ego = data.Source("ego", *_moving_square(1, n=30))
+    data.align_and_weight([robot, ego], robot_stride=2, robot_share=0.2)
     # 4 px against 1 px per frame: ego clips need 4x the robot's stride of 2.
     assert robot.stride == 2 and 7 <= ego.stride <= 9, (robot.motion, ego.motion, ego.stride)
-    sampler = tok.ClipSampler([robot, ego], clip_frames=5, seed=0)
+    sampler = data.ClipSampler([robot, ego], clip_frames=5, seed=0)
     src = np.concatenate([sampler.sample(200)["source"].numpy() for _ in range(10)])
     assert abs((src == 0).mean() - 0.2) < 0.03  # robot ~20% of samples, not its 6/36 share of the data
 
 
 def test_flipped_clips_mirror_frames_and_masks_together():
     eps, masks = _moving_square(0, n=1)  # a still square at x = 4..19
-    s = tok.Source("robot", eps, masks, stride=1, weight=1.0, is_robot=True)
+    s = data.Source("robot", eps, masks, stride=1, weight=1.0, is_robot=True)
     frame = torch.from_numpy(eps[0][0]).permute(2, 0, 1).float() / 255.0   # (3, H, W)
     mask = torch.from_numpy(masks[0][0])
-    b = tok.ClipSampler([s], 5, seed=0, flip=True).sample(64)
+    b = data.ClipSampler([s], 5, seed=0, flip=True).sample(64)
     mirrored = []
     for f, m in zip(b["frames"], b["masks"]):
         if torch.equal(f[0], frame):
@@ -154,14 +155,14 @@ def test_flipped_clips_mirror_frames_and_masks_together():
             assert torch.equal(f[0], frame.flip(-1)) and torch.equal(m[0], mask.flip(-1))
             mirrored.append(True)
     assert 0.3 < np.mean(mirrored) < 0.7  # about half the clips
-    b = tok.ClipSampler([s], 5, seed=0).sample(16)  # no flip: never mirrored
+    b = data.ClipSampler([s], 5, seed=0).sample(16)  # no flip: never mirrored
     assert all(torch.equal(f[0], frame) for f in b["frames"])
 
 
 def test_short_clips_are_padded_and_masked():
-    s = tok.Source("robot", [np.zeros((3, 64, 64, 3), np.uint8)], [np.zeros((3, 64, 64), bool)], stride=2,
+    s = data.Source("robot", [np.zeros((3, 64, 64, 3), np.uint8)], [np.zeros((3, 64, 64), bool)], stride=2,
                    weight=1.0, is_robot=True)
-    frames, masks, valid = tok.ClipSampler([s], 5).clip(0, 0, 0)  # frames 0, 2, then padding
+    frames, masks, valid = data.ClipSampler([s], 5).clip(0, 0, 0)  # frames 0, 2, then padding
     assert frames.shape == (5, 64, 64, 3) and valid.tolist() == [True, False, False, False]
 
 
@@ -170,9 +171,9 @@ def test_bad_input(tmp_path):
     with pytest.raises(ValueError, match="frames must be"):
         m.transitions(torch.rand(2, 5, 64, 64))
     with pytest.raises(FileNotFoundError, match="no episode"):
-        train.load_sources(str(tmp_path), str(tmp_path))
+        data.load_sources(str(tmp_path), str(tmp_path))
     with pytest.raises(ValueError, match="no video sources"):
-        tok.align_and_weight([])
+        data.align_and_weight([])
     (tmp_path / "bad.mp4").write_bytes(b"\x00" * 100)
     with pytest.raises(ValueError, match="bad.mp4"):
         egocentric.load_video_folder(str(tmp_path))
@@ -241,7 +242,7 @@ def test_mask_copy_baseline_scores_what_it_says():
     every = torch.ones(2, 2, dtype=torch.bool)
     for masks, valid, expected in ((still, every, 1.0), (jump, every, 0.0),
                                    (grow, torch.tensor([[True, False]] * 2), 0.5)):
-        res = tok.evaluate_tokenizer(model, Clips(masks, valid), batches=1)
+        res = tokenizer_probe.evaluate_tokenizer(model, Clips(masks, valid), batches=1)
         assert res["mask_iou_copy"] == pytest.approx(expected), expected
 
 
@@ -249,12 +250,11 @@ def test_a_checkpoint_from_another_tokenizer_fails_with_one_line(tmp_path):
     """A checkpoint that lacks some of this code's weights (e.g. one made before the mask
     head's full-resolution skip) names itself and what to do, in one line."""
     import dataclasses
-    import train
     cfg = tiny_cfg()
     state = tok.LatentActionTokenizer(cfg).state_dict()
     state = {k: v for k, v in state.items() if not k.startswith("aux.skip.")}
     path = str(tmp_path / "ckpt.pt")
     files.save_checkpoint({"model": state, "config": dataclasses.asdict(cfg), "done": True}, path)
     with pytest.raises(ValueError, match="does not match this code's tokenizer") as e:
-        train.load_tokenizer(path)
+        tok.LatentActionTokenizer.from_checkpoint(path)
     assert "\n" not in str(e.value) and path in str(e.value)

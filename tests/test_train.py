@@ -13,9 +13,12 @@ import numpy as np
 import pytest
 import torch
 
+import data
+import evaluate
 import files
 import tokenizer as tok
 import train
+import trainer
 import wam
 from conftest import ROOT, run_script
 
@@ -54,11 +57,11 @@ def test_tiny_end_to_end_per_mode(tiny_runs):
 
 def test_learning_rate_schedule_known_values():
     """Linear warm-up over 100 steps to the peak, then a cosine down to a tenth of it."""
-    assert train.lr_at(0, 1000, 1.0) == pytest.approx(0.01)
-    assert train.lr_at(99, 1000, 1.0) == pytest.approx(1.0)
-    assert train.lr_at(100, 1000, 1.0) == pytest.approx(1.0)
-    assert train.lr_at(550, 1000, 2.0) == pytest.approx(2.0 * (0.1 + 0.9 * 0.5))
-    assert train.lr_at(1000, 1000, 1.0) == pytest.approx(0.1)
+    assert trainer.lr_at(0, 1000, 1.0) == pytest.approx(0.01)
+    assert trainer.lr_at(99, 1000, 1.0) == pytest.approx(1.0)
+    assert trainer.lr_at(100, 1000, 1.0) == pytest.approx(1.0)
+    assert trainer.lr_at(550, 1000, 2.0) == pytest.approx(2.0 * (0.1 + 0.9 * 0.5))
+    assert trainer.lr_at(1000, 1000, 1.0) == pytest.approx(0.1)
 
 
 def _weights(path, key="model"):
@@ -108,7 +111,7 @@ def test_sigterm_checkpoints_and_resumes(tiny_data, tiny_runs, tmp_path):
 def test_nan_loss_stops_and_keeps_the_last_good_checkpoint(tmp_path):
     cfg = train.TrainConfig(out=str(tmp_path), ckpt_every=2, resume=False)
     model = torch.nn.Linear(2, 1)
-    t = train.Trainer(cfg, model, str(tmp_path))
+    t = trainer.Trainer(cfg, model, str(tmp_path), 1e-3)
     calls = {"n": 0}
 
     def batch_fn(step, rng):
@@ -200,16 +203,19 @@ def test_help_is_the_dataclass_comments():
     assert all(text.values()), [k for k, v in text.items() if not v]
     assert text["robot_share"].startswith("share of robot clips") and text["robot_share"].endswith("out of the codes)")
     p = run_script("train.py", "--help")
-    assert "fraction of demos per task for the policy (few-shot: 0.1)" in " ".join(p.stdout.split())
-    # The model flags' help is their model config's comment.
-    assert "a code whose usage share falls below this is refreshed" in " ".join(p.stdout.split())
+    short = " ".join(p.stdout.split())
+    assert "fraction of demos per task for the policy (few-shot: 0.1)" in short
+    assert short.count(" --") <= 25 and "--codebook-size" not in short  # the model settings wait for --help-advanced
+    # There, the model flags' help is their model config's comment.
+    full = " ".join(run_script("train.py", "--help-advanced").stdout.split())
+    assert "a code whose usage share falls below this is refreshed" in full and "--codebook-size" in full
 
 
 def test_equals_syntax_and_data_fraction():
     cfg = train.parse_config(["--mode=joint", "--data-fraction=0.1"])
     assert cfg.mode == "joint" and cfg.data_fraction == 0.1
     eps = [{"task": np.array([t])} for t in ["a"] * 10 + ["b"] * 20]
-    picked = train.select_demos(eps, 0.1)
+    picked = data.select_demos(eps, 0.1)
     assert [str(e["task"][0]) for e in picked] == ["a"] + ["b"] * 2
 
 
@@ -270,8 +276,8 @@ def test_policy_samples_line_up_in_time():
             first = (frames[:, :-1].mean((2, 3, 4)) * 255).round()
             return None, first[..., None, None].expand(-1, -1, 2, 3)
 
-    latents = train.latent_targets(Tokenizer(), [ep], wcfg)
-    batch = train.PolicyData([ep], wcfg, latents).sample(np.random.default_rng(0), 64)
+    latents = data.latent_targets(Tokenizer(), [ep], wcfg)
+    batch = data.PolicyData([ep], wcfg, latents).sample(np.random.default_rng(0), 64)
     ts = (batch["base"].mean((1, 2, 3)) * 255).round().long().tolist()
     assert set(ts) == set(range(T))
     for i, t in enumerate(ts):
@@ -314,11 +320,11 @@ def test_a_policys_tokenizer_is_found_beside_it(tmp_path, monkeypatch):
     (stale / "ckpt.pt").write_bytes(b"")
     monkeypatch.chdir(tmp_path / "cwd")
     state = {"tokenizer": "runs/tokenizer_k32/ckpt.pt"}
-    assert train.policy_tokenizer(str(moved / "lawa" / "ckpt.pt"), state) == str(moved / "tokenizer_k32" / "ckpt.pt")
+    assert evaluate.policy_tokenizer(str(moved / "lawa" / "ckpt.pt"), state) == str(moved / "tokenizer_k32" / "ckpt.pt")
     (moved / "tokenizer_k32" / "ckpt.pt").unlink()  # no sibling: the recorded path
-    assert train.policy_tokenizer(str(moved / "lawa" / "ckpt.pt"), state) == "runs/tokenizer_k32/ckpt.pt"
+    assert evaluate.policy_tokenizer(str(moved / "lawa" / "ckpt.pt"), state) == "runs/tokenizer_k32/ckpt.pt"
     with pytest.raises(ValueError, match="records no tokenizer"):
-        train.policy_tokenizer(str(moved / "lawa" / "ckpt.pt"), {})
+        evaluate.policy_tokenizer(str(moved / "lawa" / "ckpt.pt"), {})
 
 
 def test_latent_pretraining_trains_the_latent_expert_alone_and_starts_the_policy(tiny_data, tiny_runs, tmp_path):

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+import evaluate
 import wam
 import xarm_env
 
@@ -173,7 +174,7 @@ def test_cached_equals_uncached():
 
 @pytest.mark.skipif(not (shutil.which("g++") or shutil.which("c++")), reason="torch.compile on CPU needs a C++ compiler")
 def test_compiled_denoising_step_computes_the_same():
-    """evaluate.py --latency --compile times torch.compile'd denoising steps: the speed-up
+    """experiments/latency.py --compile times torch.compile'd denoising steps: the speed-up
     must not change the sampled chunk (to 1e-5, as cached against uncached)."""
     images, words, state = inputs(B=1)
     m = model("lawa", layers=1)
@@ -192,17 +193,17 @@ def test_predict_action_chunk_api_and_hooks():
     assert a.shape == (1, 8, 5) and np.all(np.abs(a) <= 1) and out["latent"].shape == (1, 4, 4, 32)
     g = torch.Generator().manual_seed(0)
     noisy = m.predict_action_chunk(obs, "open the drawer", generator=torch.Generator().manual_seed(0),
-                                   latent_hook=wam.gaussian_latent_hook(1.0, g))
+                                   latent_view=evaluate.gaussian_view(1.0, g))
     shuffled = m.predict_action_chunk(obs, "open the drawer", generator=torch.Generator().manual_seed(0),
-                                      latent_hook=wam.shuffle_latent_hook(m.cfg, torch.Generator().manual_seed(0)))
+                                      latent_view=evaluate.shuffle_view(m.cfg, [torch.Generator().manual_seed(0)]))
     assert not np.allclose(a, noisy) and not np.allclose(a, shuffled)
     with pytest.raises(ValueError, match="obs\\['base'\\]"):
         m.predict_action_chunk(dict(obs, base=np.zeros((32, 32, 3), np.uint8)), "open the drawer")
 
 
 def test_a_given_latent_is_shown_clean_and_steers_the_actions(monkeypatch):
-    """Table 3's oracle: sample(latent=l) shows l, normalised, at tau_lat = 0 at every
-    step, never denoises it, and returns it; another l gives other actions."""
+    """Table 3's oracle, through sample's latent_view: evaluate.given_view(l) shows l,
+    normalised, at tau_lat = 0 at every step; another l gives other actions."""
     m = model("lawa")
     images, words, state = inputs()
     shape = (2, m.cfg.video_frames, m.cfg.latent_tokens, m.cfg.code_dim)
@@ -213,22 +214,23 @@ def test_a_given_latent_is_shown_clean_and_steers_the_actions(monkeypatch):
         seen.append((y["latent"].clone(), {b: t.clone() for b, t in tau.items()}))
         return step(y, cache, tau, *a)
     monkeypatch.setattr(m, "denoise_step", spy)
-    out = m.sample(images, words, state, generator=torch.Generator().manual_seed(0), latent=l1)
+    out = m.sample(images, words, state, generator=torch.Generator().manual_seed(0),
+                   latent_view=evaluate.given_view(m, l1))
     shown = ((l1 - m.latent_mean) / m.latent_std).flatten(1, 2)
     assert len(seen) == m.cfg.denoise_steps
     assert all(torch.equal(y, shown) and torch.equal(t["latent"], torch.zeros(2)) for y, t in seen)
     assert [float(t["action"][0]) for _, t in seen] == pytest.approx([1 - i / m.cfg.denoise_steps
                                                                       for i in range(m.cfg.denoise_steps)])
-    assert torch.allclose(out["latent"], l1, atol=1e-5)
-    other = m.sample(images, words, state, generator=torch.Generator().manual_seed(0), latent=l2)["action"]
-    again = m.sample(images, words, state, generator=torch.Generator().manual_seed(0), latent=l1)["action"]
+    sample = lambda l: m.sample(images, words, state, generator=torch.Generator().manual_seed(0),
+                                latent_view=evaluate.given_view(m, l))["action"]
+    other, again = sample(l2), sample(l1)
     assert torch.equal(again, out["action"]) and not torch.allclose(other, out["action"], atol=1e-4)
     with pytest.raises(ValueError, match="latent expert"):
-        model("fast").sample(images, words, state, latent=l1)
+        model("fast").sample(images, words, state, latent_view=evaluate.given_view(m, l1))
 
 
 def test_a_given_latent_on_the_forward_path_follows_the_actions_flow_time(monkeypatch):
-    """latent_tau=None shows (1 - tau) l + tau eps at the action's tau at every step, with
+    """given_view(l, None) shows (1 - tau) l + tau eps at the action's tau at every step, with
     eps the chunk's own initial latent noise: pure noise at the first step, near l at the last."""
     m = model("lawa")
     images, words, state = inputs()
@@ -240,7 +242,7 @@ def test_a_given_latent_on_the_forward_path_follows_the_actions_flow_time(monkey
         seen.append((y["latent"].clone(), {b: t.clone() for b, t in tau.items()}))
         return step(y, cache, tau, *a)
     monkeypatch.setattr(m, "denoise_step", spy)
-    m.sample(images, words, state, generator=torch.Generator().manual_seed(0), latent=l, latent_tau=None)
+    m.sample(images, words, state, generator=torch.Generator().manual_seed(0), latent_view=evaluate.given_view(m, l, None))
     imagined = []
     monkeypatch.setattr(m, "denoise_step", lambda y, *a: imagined.append(y["latent"].clone()) or step(y, *a))
     m.sample(images, words, state, generator=torch.Generator().manual_seed(0))
@@ -250,6 +252,46 @@ def test_a_given_latent_on_the_forward_path_follows_the_actions_flow_time(monkey
         t = 1 - i / m.cfg.denoise_steps
         assert torch.equal(tau["latent"], tau["action"]) and float(tau["latent"][0]) == pytest.approx(t)
         assert torch.allclose(y, (1 - t) * shown + t * eps, atol=1e-6)
+
+
+def test_the_latent_runs_ahead_of_the_action_on_the_lead_grid(monkeypatch):
+    """latent_lead = 0.5: at every step tau_lat = max(0, 2 tau_act - 1), so the latent is
+    clean from the half-way step on and its Euler steps still add up to the whole path
+    from noise to clean; the action's grid is the plain one. lead = 0 keeps one grid."""
+    assert wam.lead_tau(0.8, 0.0) == 0.8 and torch.equal(wam.lead_tau(torch.tensor([0.3]), 0.0), torch.tensor([0.3]))
+    assert [wam.lead_tau(t, 0.5) for t in (1.0, 0.75, 0.5, 0.2)] == [1.0, 0.5, 0.0, 0.0]
+    images, words, state = inputs()
+    for lead in (0.0, 0.5):
+        m = model("lawa", latent_lead=lead)
+        seen, step = [], m.denoise_step
+
+        def spy(y, cache, tau, *a):
+            seen.append({b: float(t[0]) for b, t in tau.items()})
+            return step(y, cache, tau, *a)
+        monkeypatch.setattr(m, "denoise_step", spy)
+        m.sample(images, words, state, generator=torch.Generator().manual_seed(0))
+        n = m.cfg.denoise_steps
+        assert [s["action"] for s in seen] == pytest.approx([1 - i / n for i in range(n)])
+        want = [max(0.0, (1 - i / n - lead) / (1 - lead)) for i in range(n)]
+        assert [s["latent"] for s in seen] == pytest.approx(want)
+        if lead:  # the latent's steps: 1 -> 0 over the first half, then nothing left to denoise
+            assert seen[n // 2]["latent"] == 0.0 and seen[n // 2 - 1]["latent"] > 0
+
+
+def test_tied_rows_train_on_the_pairs_the_lead_grid_walks(monkeypatch):
+    """lead_share: those rows' tau_lat is lead_tau(tau_act); the others draw their own."""
+    taus = []
+    for share in (1.0, 0.0):
+        m = model("lawa", latent_lead=0.5, lead_share=share)
+        run = m.run
+        monkeypatch.setattr(m, "run", lambda segs, ctx, t, *a, **k: taus.append(dict(t)) or run(segs, ctx, t, *a, **k))
+        _losses(m, _batch(m, B=8))
+    tied = [t for t in taus[:2] if "latent" in t]
+    free = [t for t in taus[2:] if "latent" in t]
+    assert tied and free
+    for t in tied:
+        assert torch.allclose(t["latent"], wam.lead_tau(t["action"], 0.5))
+    assert not any(torch.allclose(t["latent"], wam.lead_tau(t["action"], 0.5)) for t in free)
 
 
 def test_flow_matching_recovers_a_bimodal_action_distribution():
@@ -315,13 +357,20 @@ def test_padded_targets_are_masked():
     assert loss.item() > 0
 
 
+def _blank_input(monkeypatch):
+    """Every flow time 1 and every noise 0: the noisy input is blank (y_tau = 0), so v_hat
+    does not depend on the targets and the loss is the plain MSE of v = -y."""
+    monkeypatch.setattr(torch, "randn_like", torch.zeros_like)
+    monkeypatch.setattr(torch, "rand", lambda n, device=None: torch.ones(n))
+
+
 @torch.no_grad()
-def test_padded_targets_change_nothing_and_the_loss_is_a_mean_over_valid_entries():
-    """With the regression yardstick the input is blank, so v_hat does not depend on the
-    targets and the loss is a plain weighted mean: padded targets leave it bit-equal, and
-    valid steps {0, 1, 2} give the mean of the three one-step losses (a normaliser over
-    all entries would give their sum)."""
-    m = model("fast", action_regression=True)
+def test_padded_targets_change_nothing_and_the_loss_is_a_mean_over_valid_entries(monkeypatch):
+    """On a blank input (_blank_input) padded targets leave the loss bit-equal, and valid
+    steps {0, 1, 2} give the mean of the three one-step losses (a normaliser over all
+    entries would give their sum)."""
+    _blank_input(monkeypatch)
+    m = model("fast")
     batch = _batch(m)
     valid = torch.zeros(2, 8, dtype=torch.bool)
     valid[:, :3] = True
@@ -361,28 +410,17 @@ def test_instruction_modulates_the_stem_and_starts_as_identity():
         assert torch.equal(tok(fresh, red), tok(fresh, blue))
 
 
-def test_action_regression_yardstick_is_deterministic_and_fits():
-    """--action-regression: one step from a blank input, so the noise does not matter;
-    its loss is the MSE of the chunk (zero when the output equals the target)."""
-    m = model("fast", action_regression=True)
-    images, words, state = inputs()
-    a = m.sample(images, words, state, generator=torch.Generator().manual_seed(1))["action"]
-    b = m.sample(images, words, state, generator=torch.Generator().manual_seed(2))["action"]
-    assert torch.equal(a, b)
-    batch = {"base": images["base"], "wrist": images["wrist"], "words": words, "state": state,
-             "action": a, "action_valid": torch.ones(2, m.cfg.horizon, dtype=torch.bool)}
-    torch.manual_seed(0)
-    _, logs = m(batch)
-    assert logs["loss_action"] < 1e-8
-    batch["action"] = a + 0.5
-    _, logs = m(batch)
-    assert abs(logs["loss_action"] - 0.25) < 1e-5
-    # With the video loss off, the video branch Fast-WAM's actions cannot see is not computed.
-    m.cfg.lambda_video = 0.0
-    batch.update(future=torch.rand(2, m.cfg.video_frames, 3, 64, 64),
-                 future_valid=torch.ones(2, m.cfg.video_frames, dtype=torch.bool))
+@torch.no_grad()
+def test_a_zero_weight_video_branch_is_not_computed_where_no_branch_reads_it(monkeypatch):
+    """lambda_video = 0 in Fast-WAM: the video branch is skipped (no video loss), and the
+    action loss is the one a batch without futures gives."""
+    _blank_input(monkeypatch)
+    m = model("fast", lambda_video=0.0)
+    batch = _batch(m)
     loss, logs = m(batch)
-    assert set(logs) == {"loss_action"} and abs(float(loss) - 0.25) < 1e-5
+    without = m({k: v for k, v in batch.items() if not k.startswith("future")})[1]
+    assert set(logs) == {"loss_action"} and logs == without
+    assert abs(float(loss) - float((batch["action"] ** 2).mean())) < 1e-6  # v = -y on a blank input
 
 
 def test_no_proprio_policy_ignores_the_state():

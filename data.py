@@ -239,6 +239,7 @@ def latent_targets(tokenizer, episodes, wcfg, batch=256):
         frames = tok.frames_to_float(ep["observation.images.base"])                  # (T, 3, H, W)
         T = len(ep["action"])
         idx = clip_index(np.arange(T), s, F_ + 1, len(frames))
-        lat = [tokenizer.encode(frames[torch.as_tensor(idx[i:i + batch])])[1] for i in range(0, T, batch)]
+        lat = [tokenizer.encode(frames[torch.as_tensor(idx[i:i + batch])], wcfg.latent_target)[1]
+               for i in range(0, T, batch)]
         out.append(torch.cat(lat).numpy())                                            # (T, F, L, d_q)
     return out

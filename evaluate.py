@@ -89,12 +89,12 @@ def given_view(model, latent, tau=0.0):
     return view
 
 
-def oracle_latents(tokenizer):
-    """The oracle's latents: the frozen tokenizer's codebook embeddings of the expert's
-    future, as data.latent_targets makes the policy's targets: (n, F+1, H, W, 3) uint8
-    -> (n, F, L, d_q)."""
+def oracle_latents(tokenizer, kind="code"):
+    """The oracle's latents: the frozen tokenizer's latent actions of the expert's future,
+    of the kind the policy was trained on (as data.latent_targets makes its targets):
+    (n, F+1, H, W, 3) uint8 -> (n, F, L, d_q)."""
     def encode(frames):
-        return tokenizer.encode(tok.frames_to_float(frames))[1]
+        return tokenizer.encode(tok.frames_to_float(frames), kind)[1]
     return encode
 
 
@@ -291,7 +291,8 @@ def intervention_rows(model, tasks, episodes, seed0, rows, sigma=1.0, **rollout)
     or one of INTERVENTIONS). Returns its records (each naming its row) and {row: SR %}."""
     oracle = None
     if set(rows) & set(ORACLE_ROWS):  # the tokenizer the policy was trained on, found beside it
-        oracle = oracle_latents(tok.LatentActionTokenizer.from_checkpoint(model.source["tokenizer"]))
+        oracle = oracle_latents(tok.LatentActionTokenizer.from_checkpoint(model.source["tokenizer"]),
+                                model.cfg.latent_target)
     records, summary = [], {}
     for name in rows:
         view = LATENT_VIEWS[name](model, sigma) if name in LATENT_VIEWS else None

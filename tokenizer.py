@@ -61,9 +61,7 @@ def frames_to_float(frames):
     return x.movedim(-1, -3).float() / 255
 
 
-# ----------------------------------------------------------------------------
-# Building blocks
-# ----------------------------------------------------------------------------
+# ---- Building blocks ------------------------------------------------------------------------------
 class Attention(nn.Module):
     def __init__(self, dim, heads):
         super().__init__()
@@ -152,9 +150,7 @@ class SpatioTemporalBlock(nn.Module):
         return x
 
 
-# ----------------------------------------------------------------------------
-# Noise-substitution vector quantisation (Eq. 1, NSVQ) with code refresh
-# ----------------------------------------------------------------------------
+# ---- Noise-substitution vector quantisation (Eq. 1, NSVQ) with code refresh -----------------------
 class NSVQ(nn.Module):
     """Nearest-entry quantisation against a learnable codebook.
 
@@ -223,9 +219,7 @@ def perplexity(indices, num_codes):
     return float(torch.exp(-(p * (p + 1e-10).log()).sum()))
 
 
-# ----------------------------------------------------------------------------
-# Decoders
-# ----------------------------------------------------------------------------
+# ---- Decoders -------------------------------------------------------------------------------------
 class ForwardDecoder(nn.Module):
     """Causal forward decoder: [patch tokens of o_{k-1}; projected l_k] -> o_k.
     Predicts the change o_k - o_{k-1}, so copying needs no capacity."""
@@ -317,9 +311,7 @@ def unpatchify(x, p, C):  # (B, N, p*p*C) -> (B, C, H, W)
     return x.reshape(B, C, g * p, g * p)
 
 
-# ----------------------------------------------------------------------------
-# Losses: Eq. (2)
-# ----------------------------------------------------------------------------
+# ---- Losses: Eq. (2) ------------------------------------------------------------------------------
 def _gaussian_window(size=5, sigma=1.2, channels=3, device=None):
     g = torch.exp(-(torch.arange(size, device=device) - size // 2) ** 2 / (2 * sigma ** 2))
     g = (g / g.sum())[:, None] @ (g / g.sum())[None, :]
@@ -389,9 +381,7 @@ def farneback_flow(prev, nxt):
     return torch.from_numpy(np.stack(out)).permute(0, 3, 1, 2).to(prev.device) / 4.0
 
 
-# ----------------------------------------------------------------------------
-# The tokenizer
-# ----------------------------------------------------------------------------
+# ---- The tokenizer --------------------------------------------------------------------------------
 class LatentActionTokenizer(nn.Module):
     def __init__(self, cfg: TokenizerConfig):
         super().__init__()
@@ -419,22 +409,19 @@ class LatentActionTokenizer(nn.Module):
     @classmethod
     def from_checkpoint(cls, path):
         """The tokenizer of a finished run (train.py's runs/<name>/ckpt.pt), in eval mode."""
+        again = "train it with python train.py --stage tokenizer"
         if not os.path.exists(path):
-            raise FileNotFoundError(f"no tokenizer at {path}: train one with python train.py --stage tokenizer")
+            raise FileNotFoundError(f"no tokenizer at {path}: {again}")
         try:
             state = torch.load(path, map_location="cpu", weights_only=True)
-        except Exception as e:
-            raise ValueError(f"corrupt or unreadable checkpoint {path}: {str(e).strip()[:200]}") from None
-        if not state.get("done", False):
-            raise ValueError(f"tokenizer checkpoint {path} is from an unfinished run; finish it with "
-                             f"python train.py --stage tokenizer")
-        try:
             model = cls(TokenizerConfig(**state["config"]))
             model.load_state_dict(state["model"])
-        except (KeyError, TypeError, RuntimeError) as e:
-            reason = " ".join(str(e).split())
-            raise ValueError(f"tokenizer checkpoint {path} does not match this code's tokenizer ({reason[:200]}); "
-                             f"train it again with python train.py --stage tokenizer") from None
+        except Exception as e:  # unreadable, or made by another version of this code
+            reason = " ".join(str(e).split())[:200] or type(e).__name__
+            raise ValueError(f"tokenizer checkpoint {path} is corrupt or does not match this code's tokenizer "
+                             f"({reason}): {again}") from None
+        if not state.get("done", False):
+            raise ValueError(f"tokenizer checkpoint {path} is from an unfinished run: {again} to finish it")
         return model.eval()
 
     def patch_tokens(self, frames):  # (B, T, 3, H, W) -> (B, T, N, D), per frame, no temporal mixing
@@ -457,12 +444,13 @@ class LatentActionTokenizer(nn.Module):
         return h.flatten(2).transpose(1, 2).reshape(B, T - 1, self.cfg.latent_tokens, self.cfg.code_dim)
 
     @torch.no_grad()
-    def encode(self, frames):
-        """frames (B, T, 3, H, W) in [0, 1] -> (code indices (B, T-1, L),
-        codebook embeddings l (B, T-1, L, d_q)): the latent-action targets."""
+    def encode(self, frames, kind="code"):
+        """frames (B, T, 3, H, W) in [0, 1] -> (code indices (B, T-1, L), latent actions
+        l (B, T-1, L, d_q)): the codebook embeddings (kind "code", the paper's targets) or
+        the projected h_k before quantisation (kind "h", their continuous relaxation)."""
         h = self.transitions(frames)
         idx = self.nsvq.nearest(h)
-        return idx, self.nsvq.lookup(idx)
+        return idx, self.nsvq.project(h) if kind == "h" else self.nsvq.lookup(idx)
 
     @torch.no_grad()
     def decode(self, prev_frame, latent):

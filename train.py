@@ -25,6 +25,7 @@ import torch
 
 import data
 import egocentric
+import encoders
 import experts
 import files
 import tokenizer as tok
@@ -75,7 +76,7 @@ class TrainConfig:
 # name (--aux flow, --tau-shift-latent 1); defaults and --help come from the model configs.
 TOKENIZER_FLAGS = ("codebook_size", "aux", "aux_grad", "refresh_threshold", "encoder", "dinov2_dir", "perceptual")
 POLICY_FLAGS = ("tau_shift_latent", "tau_shift_action", "lambda_video", "lambda_latent",
-                "use_proprio", "stem_widths", "video_share", "latent_lead", "lead_share")
+                "use_proprio", "stem_widths", "video_share", "latent_lead", "lead_share", "latent_target")
 
 
 def make_config(**settings):
@@ -119,7 +120,7 @@ def resolved(cfg, steps):
 
 def instruction_vocabulary():
     """The policy's language vocabulary: the words of every training instruction."""
-    return wam.build_vocabulary(xarm_env.training_instructions())
+    return encoders.build_vocabulary(xarm_env.training_instructions())
 
 
 def model_configs(cfg, vocab):
@@ -161,7 +162,8 @@ def video_name(cfg):
 
 def latent_name(cfg):
     """The latent expert's pre-training reads one tokenizer and starts from one video expert."""
-    return "latent" + tokenizer_name(cfg)[len("tokenizer"):] + video_name(cfg)[len("video"):]
+    kind = "" if cfg.policy.latent_target == "code" else "_" + cfg.policy.latent_target
+    return "latent" + tokenizer_name(cfg)[len("tokenizer"):] + video_name(cfg)[len("video"):] + kind
 
 
 def run_dir(cfg):
@@ -356,7 +358,7 @@ def train_latent(cfg):
         p.requires_grad_(expert_part(name, "latent"))
     sampler = data.ClipSampler(sources, wcfg.video_frames + 1, seed=cfg.seed)
     with torch.no_grad():  # the targets' normalisation, from the pre-training mix (the policy keeps it)
-        flat = torch.cat([tokenizer.encode(sampler.sample(64)["frames"])[1].reshape(-1, wcfg.code_dim)
+        flat = torch.cat([tokenizer.encode(sampler.sample(64)["frames"], wcfg.latent_target)[1].reshape(-1, wcfg.code_dim)
                           for _ in range(8)])
     model.latent_mean.copy_(flat.mean(0))
     model.latent_std.copy_(flat.std(0) + 1e-3)
@@ -369,7 +371,7 @@ def train_latent(cfg):
     def batch_fn(step, rng):
         f, valid, words = data.clip_batch(sampler, rng, bs, cfg.device)
         with torch.no_grad():
-            latent = tokenizer.encode(f)[1]                                            # (B, F, L, d_q)
+            latent = tokenizer.encode(f, wcfg.latent_target)[1]                        # (B, F, L, d_q)
         return trainer.ddp({"base": f[:, 0], "words": words, "latent": latent, "latent_valid": valid})
 
     return trainer.run(steps, batch_fn, "latent pre-training", ["loss", "loss_latent"])
@@ -572,6 +574,7 @@ def parse_config(argv=None):
               (w.lambda_latent >= 0, f"--lambda-latent must be >= 0, got {w.lambda_latent}"),
               (0 < w.video_share <= 1, f"--video-share must be in (0, 1], got {w.video_share}"),
               (0 <= w.latent_lead < 1, f"--latent-lead must be in [0, 1), got {w.latent_lead}"),
+              (w.latent_target in ("code", "h"), f"unknown --latent-target {w.latent_target!r}; choose code or h"),
               (0 <= w.lead_share <= 1, f"--lead-share must be in [0, 1], got {w.lead_share}"),
               (0 <= cfg.robot_share <= 1, f"--robot-share must be in [0, 1], got {cfg.robot_share}"),
               (0 <= cfg.video_robot_share <= 1, f"--video-robot-share must be in [0, 1], got {cfg.video_robot_share}"),

@@ -1,11 +1,9 @@
-"""The world action model (Method, "Latent Action as Intention", "Multi-model Joint
-Attention", "Training Objective"): video, latent-action and action experts joined by
-one masked joint attention, trained with per-branch flow matching (Eq. 3-4).
+"""The world action model (Method, "Latent Action as Intention", "Multi-model Joint Attention",
+"Training Objective"; Eq. 3-4): video, latent-action and action experts, one masked joint attention.
 
   fast   Fast-WAM: trains video + action; at test time denoises actions only.
   joint  Joint-WAM: actions may see the future video; denoises video + actions.
-  lawa   LAWA: trains video + latent + action; actions see the latent intention,
-         never the video; denoises latent + action with o_t's K/V cached.
+  lawa   LAWA: trains video + latent + action; actions see the latent, not the video; denoises latent + action.
 
 One sequence, four token groups; each expert has its own weights in every layer and
 all tokens meet in one attention, masked by VISIBILITY (rows attend to columns):
@@ -21,9 +19,9 @@ all tokens meet in one attention, masked by VISIBILITY (rows attend to columns):
           latent          x            x
           action          x    joint  lawa     x
 
-Training (forward): every branch gets its own noise and flow time tau, the loss is
-Eq. (4)'s weighted sum of Eq. (3). Inference (sample): o_t is encoded once; the
-branches the mode denoises are Euler-integrated from tau = 1 (noise) to 0.
+o_t and z enter through encoders.py (stand-ins for the paper's frozen VAE and text encoder).
+forward: each branch its own noise and flow time tau, Eq. (4)'s sum of Eq. (3); sample: o_t
+encoded once (its K/V cached), the mode's branches Euler-integrated from tau = 1 (noise) to 0.
 """
 import math
 import os
@@ -34,30 +32,18 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from encoders import ObservationStem, encode_frames, tokenize_instruction
+
 MODES = ("fast", "joint", "lawa")
 GROUPS = ("obs", "video", "latent", "action")
-# Column groups each row group may attend to (Method, "Multi-model Joint Attention").
-VISIBILITY = {
-    "fast": {"obs": {"obs"}, "video": {"obs", "video"}, "latent": {"obs", "latent"},
-             "action": {"obs", "action"}},
-    "joint": {"obs": {"obs"}, "video": {"obs", "video"}, "latent": {"obs", "latent"},
-              "action": {"obs", "video", "action"}},
-    "lawa": {"obs": {"obs"}, "video": {"obs", "video"}, "latent": {"obs", "latent"},
-             "action": {"obs", "latent", "action"}},
-}
+# Column groups each row group may attend to (Method, "Multi-model Joint Attention"): the
+# modes differ only in what the actions read beside o_t and themselves.
+VISIBILITY = {mode: {"obs": {"obs"}, "video": {"obs", "video"}, "latent": {"obs", "latent"},
+                     "action": {"obs", "action"} | extra}
+              for mode, extra in (("fast", set()), ("joint", {"video"}), ("lawa", {"latent"}))}
 TRAIN_BRANCHES = {"fast": ("video", "action"), "joint": ("video", "action"), "lawa": ("video", "latent", "action")}
 INFER_BRANCHES = {"fast": ("action",), "joint": ("video", "action"), "lawa": ("latent", "action")}
 EXPERT_OF = {"obs": "video", "video": "video", "latent": "latent", "action": "action"}
-
-
-def tokenize_instruction(text):
-    """The stand-in text encoder's tokeniser: lower-case words, punctuation dropped."""
-    return text.lower().replace(",", " ").replace(".", " ").replace(":", " ").split()
-
-
-def build_vocabulary(instructions):
-    """Sorted words of the training instructions: WAMConfig.vocab."""
-    return sorted({w for text in instructions for w in tokenize_instruction(text)})
 
 
 def attention_mask(groups, mode):
@@ -84,23 +70,20 @@ class WAMConfig:
     video_stride: int = 2           # a future frame (and a latent transition) every 2 steps
     latent_tokens: int = 4          # L: tokenizer tokens per transition
     code_dim: int = 32              # d_q: tokenizer codebook width
+    latent_target: str = "code"     # l: codebook embeddings (code, the paper) | projected pre-quantisation h_k (h)
     dim: int = 96                   # token width of every expert
     heads: int = 4                  # heads of the joint attention
     layers: int = 4                 # joint layers (each expert has a block per layer)
     stem_widths: tuple = (16, 32, 64)  # channels of the observation stem's stages (64 -> 32 -> 16 -> 8 px)
-    video_share: float = 0.25       # share of a training batch's rows that carry the video branch and its
-                                    # loss; 1 in Joint-WAM, whose actions read the video
+    video_share: float = 0.25       # share of a batch's rows with the video branch and its loss (Joint-WAM: all)
     state_dim: int = 17             # proprioception (measured and commanded pose, gripper, joints)
-    use_proprio: bool = False       # the state as a token and adaLN context (the paper: "when available"); off:
-                                    # with it the policies replayed the motion read from it
+    use_proprio: bool = False       # the state as a token and adaLN context (the paper: "when available")
     action_dim: int = 5             # dx, dy, dz, dyaw, gripper
     tau_shift_video: float = 5.0    # flow-time shift s of the video branch in training (Fast-WAM uses 5)
     tau_shift_latent: float = 10.0  # ... of the latent branch (1 = uniform tau)
     tau_shift_action: float = 10.0  # ... of the action branch: near noise, where o_t must be read
-    latent_lead: float = 0.0        # LAWA's inference grid: the latent's flow time runs ahead of the action's,
-                                    # tau_lat = max(0, (tau - lead) / (1 - lead)); 0 = one shared grid (the paper gives none)
-    lead_share: float = 0.0         # share of LAWA's training rows whose tau_lat is tied to tau_act by that grid
-                                    # (the pairs inference walks); the other rows draw tau_lat on their own
+    latent_lead: float = 0.0        # inference: tau_lat = max(0, (tau - lead) / (1 - lead)), the latent ahead
+    lead_share: float = 0.0         # share of training rows whose tau_lat is tied to tau_act that way (lead_tau)
     lambda_video: float = 1.0       # Eq. (4) weights
     lambda_latent: float = 1.0
     lambda_action: float = 1.0
@@ -118,17 +101,6 @@ class WAMConfig:
     @property
     def patch_dim(self):
         return self.video_patch ** 2 * 3
-
-
-def encode_frames(frames, cfg):
-    """The frozen image encoder for z: pixel patches of a 2x average-pooled frame,
-    in [-1, 1]. frames (B, T, 3, H, W) in [0, 1] -> (B, T, N, 8*8*3)."""
-    B, T = frames.shape[:2]
-    x = F.avg_pool2d(frames.flatten(0, 1) * 2 - 1, cfg.video_pool)
-    p = cfg.video_patch
-    C, H, W = x.shape[1:]
-    x = x.view(B * T, C, H // p, p, W // p, p).permute(0, 2, 4, 3, 5, 1).reshape(B, T, -1, p * p * C)
-    return x
 
 
 def shifted_tau(u, shift):
@@ -168,8 +140,7 @@ class ExpertBlock(nn.Module):
         self.norm2 = nn.LayerNorm(dim, elementwise_affine=False)
         self.mlp = nn.Sequential(nn.Linear(dim, 4 * dim), nn.GELU(approximate="tanh"), nn.Linear(4 * dim, dim))
         self.ada = nn.Sequential(nn.SiLU(), nn.Linear(dim, 6 * dim))
-        nn.init.zeros_(self.ada[1].weight)
-        nn.init.zeros_(self.ada[1].bias)
+        nn.init.zeros_(self.ada[1].weight), nn.init.zeros_(self.ada[1].bias)  # adaLN-zero: starts as identity
 
 
 class JointLayer(nn.Module):
@@ -207,55 +178,6 @@ class JointLayer(nn.Module):
             xs = x[:, a:b] + m[2] * blk.proj(y[:, a:b])
             out.append(xs + m[5] * blk.mlp(modulate(blk.norm2(xs), m[3], m[4])))
         return torch.cat(out, 1), new_kv, weights
-
-
-class ObservationStem(nn.Module):
-    """The clean current frame at full resolution, as a small residual conv net: one
-    stage per width, each a stride-2 3x3 convolution and a residual stride-1 one
-    (GroupNorm, GELU), 64x64 -> 8x8 maps. Two kinds of tokens come out of it:
-      - grid^2 = 16 feature tokens (the last map pooled to the grid);
-      - one keypoint token: a spatial softmax over the last map gives `keypoints`
-        expected (x, y) image positions (Levine et al., 2016), with the map's mean.
-    A 4x4 token grid says which 16x16-pixel cell a block is in; the keypoints say
-    where in it, to a pixel. The frozen 2x-pooled patches of z leave a block 2-3
-    pixels wide, too little for cm-level control. The instruction modulates every
-    stage (FiLM, as in RT-1): which block is the named one is decided where colours
-    are still pixels, not after pooling into tokens."""
-
-    def __init__(self, dim, image_size, grid, widths=(16, 32, 64), keypoints=32):
-        super().__init__()
-        self.grid = grid
-        chans = (3,) + tuple(widths)
-        self.down = nn.ModuleList(nn.Conv2d(chans[i], chans[i + 1], 3, 2, 1) for i in range(len(widths)))
-        self.res = nn.ModuleList(nn.Conv2d(c, c, 3, 1, 1) for c in widths)
-        self.norm_down = nn.ModuleList(nn.GroupNorm(8, c) for c in widths)
-        self.norm_res = nn.ModuleList(nn.GroupNorm(8, c) for c in widths)
-        self.films = nn.ModuleList(nn.Linear(dim, 2 * c) for c in widths)
-        for f in self.films:  # zero-init: starts as the plain stem
-            nn.init.zeros_(f.weight)
-            nn.init.zeros_(f.bias)
-        self.to_tokens = nn.Linear(widths[-1], dim)
-        self.keypoint_maps = nn.Conv2d(widths[-1], keypoints, 1)
-        self.to_keypoint_token = nn.Linear(2 * keypoints + widths[-1], dim)
-        side = image_size // 2 ** len(widths)
-        ys, xs = torch.meshgrid(torch.linspace(-1, 1, side), torch.linspace(-1, 1, side), indexing="ij")
-        self.register_buffer("coords", torch.stack([xs.flatten(), ys.flatten()], -1), persistent=False)  # (hw, 2)
-
-    def forward(self, x, lang=None):
-        """x (B, 3, H, W) in [0, 1], lang (B, D) -> grid tokens (B, grid^2, D), keypoint token (B, 1, D)."""
-        x = x * 2 - 1
-        for i in range(len(self.down)):
-            x = F.gelu(self.norm_down[i](self.down[i](x)))
-            h = self.norm_res[i](self.res[i](x))
-            if lang is not None:
-                gamma, beta = self.films[i](lang)[:, :, None, None].chunk(2, 1)  # (B, C, 1, 1) each
-                h = h * (1 + gamma) + beta
-            x = F.gelu(h) + x                                                     # (B, C, h, w)
-        grid = F.adaptive_avg_pool2d(x, self.grid).flatten(2).transpose(1, 2)     # (B, grid^2, C)
-        attn = self.keypoint_maps(x).flatten(2).softmax(-1)                       # (B, K, hw)
-        keypoints = (attn @ self.coords).flatten(1)                               # (B, 2K): expected (x, y)
-        kp = self.to_keypoint_token(torch.cat([keypoints, x.mean((2, 3))], 1))
-        return self.to_tokens(grid), kp[:, None]
 
 
 class FinalLayer(nn.Module):
@@ -316,19 +238,16 @@ class WorldActionModel(nn.Module):
     @classmethod
     def from_checkpoint(cls, path, device="cpu"):
         """A trained policy (its EMA weights, in eval mode) from train.py's runs/<mode>/ckpt.pt,
-        and the checkpoint's other entries (done, the tokenizer it trained on, its run config)."""
+        and the checkpoint's other entries (done, the tokenizer it trained on, its parents)."""
         if not os.path.exists(path):
             raise FileNotFoundError(f"checkpoint not found: {path}")
         try:
             state = torch.load(path, map_location="cpu", weights_only=True)
-        except Exception as e:
-            raise ValueError(f"corrupt or unreadable checkpoint {path}: {str(e).strip()[:200]}") from None
-        try:
             model = cls(WAMConfig(**state["config"]))
             model.load_state_dict(state.get("ema", state["model"]))
-        except (KeyError, TypeError, RuntimeError) as e:
-            raise ValueError(f"checkpoint {path} does not match this code's WAM config: "
-                             f"{str(e).splitlines()[0]}") from None
+        except Exception as e:  # unreadable, or made by another version of this code
+            raise ValueError(f"checkpoint {path} is corrupt, unreadable or not of this code's WAM config: "
+                             f"{(str(e).strip().splitlines() or [type(e).__name__])[0][:200]}") from None
         return model.to(device).eval(), {k: v for k, v in state.items() if k not in ("model", "ema", "optimizer")}
 
     # ------------------------------------------------------------------ inputs
@@ -381,30 +300,18 @@ class WorldActionModel(nn.Module):
         return v
 
     # ------------------------------------------------------------- the network
-    def _conditions(self, ctx, spans, taus):
-        """adaLN conditioning, one vector per span: the span's expert embeds its branch's
-        tau (0 for the clean obs tokens), plus the shared context. {group: (B, 1, D)}."""
-        conds = {}
-        for (group, a, b) in spans:
-            t = taus.get(group, torch.zeros(ctx.shape[0], device=ctx.device))
-            conds[group] = (self.time_mlp[EXPERT_OF[group]](timestep_embedding(t, self.cfg.dim)) + ctx)[:, None]
-        return conds
-
-    def _spans(self, sizes):
-        spans, a = [], 0
-        for g, n in sizes:
-            spans.append((g, a, a + n))
-            a += n
-        return spans
-
     def run(self, segments, ctx, taus, cache=None, need_weights=False):
         """segments [(group, tokens (B, n, D))] in GROUPS order. With `cache` (from
         encode_observation) the obs group is not in `segments`: its per-layer K/V are
         reused. Returns output tokens and conditioning per group, the per-layer K/V
         and the last layer's attention weights (if asked)."""
-        spans = self._spans([(g, x.shape[1]) for g, x in segments])
+        ends = np.cumsum([x.shape[1] for _, x in segments]).tolist()
+        spans = [(g, b - x.shape[1], b) for (g, x), b in zip(segments, ends)]  # (group, start, end)
         x = torch.cat([t for _, t in segments], 1)
-        conds = self._conditions(ctx, spans, taus)
+        # adaLN conditioning per group: its expert embeds its tau (0: the clean obs), plus the context.
+        zero = torch.zeros(ctx.shape[0], device=ctx.device)
+        conds = {g: (self.time_mlp[EXPERT_OF[g]](timestep_embedding(taus.get(g, zero), self.cfg.dim)) + ctx)[:, None]
+                 for g, _, _ in spans}                                                 # {group: (B, 1, D)}
         n_obs = 0 if cache is None else cache["n_obs"]
         mask = self._mask(n_obs, tuple((g, b - a) for g, a, b in spans)).to(x.device)
         expert_spans = [(EXPERT_OF[g], a, b) for g, a, b in spans]

@@ -133,6 +133,13 @@ def code_accuracy(model, tokenizer, latents, codes, tokens=None):
     return float(hit[:, :tokens].float().mean())
 
 
+def cosine(model, a, b):
+    """Mean cosine, token by token in the tokenizer's units, of two normalised latent states
+    (B, F*L, d_q): how near an imagined latent is to the true one, whatever the target kind."""
+    units = lambda y: y * model.latent_std + model.latent_mean
+    return float(torch.nn.functional.cosine_similarity(units(a), units(b), dim=-1).mean())
+
+
 def majority_accuracy(codes):
     """The code accuracy of always naming each token position's most common code: (B, F*L) -> float."""
     return float(np.mean([np.bincount(c).max() / len(c) for c in codes.T.numpy()]))
@@ -165,23 +172,26 @@ def latent_use(runs, tasks, episodes, samples=3, tokenizer_ckpt="", expert_noise
             row[mode] = float(np.mean([chunk_error(model.sample(*x, generator=torch.Generator().manual_seed(k))
                                                    ["action"], target) for k in range(samples)]))
         for v in VARIANTS:
-            errs, accs, firsts = [], [], []
+            errs, accs, firsts, cosines = [], [], [], []
             for k in range(samples):
                 given = {"shuffled": shuffled, "noise": torch.randn(oracle.shape, generator=torch.Generator().manual_seed(
                     1000 + k))}.get(v, oracle)
                 act, lat_hat = lawa_actions(lawa, (images, words, st), v, given, torch.Generator().manual_seed(k))
                 errs.append(chunk_error(act, target))
                 if v == "imagined":
+                    cosines.append(cosine(lawa, lat_hat, oracle))
                     accs.append(code_accuracy(lawa, tokenizer, lat_hat, codes))
                     firsts.append(code_accuracy(lawa, tokenizer, lat_hat, codes, lawa.cfg.latent_tokens))
             row[f"lawa_{v}"] = float(np.mean(errs))
             if accs:
                 row["code_imagined"] = float(np.mean(accs))
                 row["code_imagined_first"] = float(np.mean(firsts))
+                row["cos_imagined"] = float(np.mean(cosines))
         # Yardsticks of the code accuracy: another sample's true codes (chance), and the
         # most common code of each token position (what a latent expert ignoring o_t can reach).
         row["code_shuffled"] = code_accuracy(lawa, tokenizer, shuffled, codes)
         row["code_majority"] = majority_accuracy(codes)
+        row["cos_shuffled"] = cosine(lawa, shuffled, oracle)
         full = torch.as_tensor(np.stack([eps[e]["action"][t:t + lawa.cfg.horizon] for e, t in picks])).float()
         cache = lawa.encode_observation(images, words, st)
         row["tau_bins"] = tau_bin_losses(lawa, cache, oracle, full, torch.Generator().manual_seed(0))
@@ -199,7 +209,8 @@ def markdown(res):
                                "actions (held-out layouts). code_imagined: share of imagined latent tokens whose "
                                "nearest code is the true future's (_first: of the next transition's tokens only); code_shuffled: the same for another sample's "
                                "true codes (chance); code_majority: always each token position's most common "
-                               "code.\n") + tau_markdown(res)
+                               "code; cos_imagined / cos_shuffled: mean cosine of the imagined (another sample's true) latents to "
+                               "the true ones, token by token.\n") + tau_markdown(res)
 
 
 def tau_markdown(res):

@@ -45,10 +45,10 @@ def evaluate_tokenizer(model, sampler, batches=8, batch_size=32):
         all_idx.append(idx)
         prev, target = frames[:, :-1].flatten(0, 1)[valid], frames[:, 1:].flatten(0, 1)[valid]
         lat = latent.flatten(0, 1)[valid]
-        tok = model.encoder(prev)
-        pred, rtok = model.decoder(prev, tok, lat)
+        patches = model.encoder(prev)
+        pred, rtok = model.decoder(prev, patches, lat)
         perm = torch.randperm(len(lat))
-        pred_s, _ = model.decoder(prev, tok, lat[perm])
+        pred_s, _ = model.decoder(prev, patches, lat[perm])
         sums["l1_true"] += float((pred - target).abs().mean((1, 2, 3)).sum())
         sums["l1_shuffled"] += float((pred_s - target).abs().mean((1, 2, 3)).sum())
         sums["l1_copy"] += float((prev - target).abs().mean((1, 2, 3)).sum())

@@ -11,7 +11,7 @@ import torch
 import evaluate
 import experts
 import files
-from experiments import figure4, hand_off, heading, latency, learning_curve, study, tokenizer_probe
+from experiments import figure4, hand_off, heading, latency, learning_curve, study, target_kinds, tokenizer_probe
 import stats
 import tokenizer
 import wam
@@ -202,15 +202,38 @@ def test_latent_use_diagnostic(tiny_runs, tmp_path):
     norm = lambda c: (c - lawa.latent_mean) / lawa.latent_std
     assert latent_use.code_accuracy(lawa, tok, norm(codes[idx]), idx) == 1.0
     assert latent_use.code_accuracy(lawa, tok, norm(codes[(idx + 1) % len(codes)]), idx) == 0.0
+    units = type("Units", (), {"latent_std": torch.full((4,), 2.0), "latent_mean": torch.zeros(4)})
+    a = torch.randn(3, 5, 4)
+    assert latent_use.cosine(units, a, a) == pytest.approx(1) and latent_use.cosine(units, a, -a) == pytest.approx(-1)
     # Position 0 holds codes 2, 2, 5 and position 1 codes 1, 3, 3: the majority scores (2/3 + 2/3) / 2.
     assert latent_use.majority_accuracy(torch.tensor([[2, 1], [2, 3], [5, 3]])) == pytest.approx(2 / 3)
     run_script("experiments/latent_use.py", "--runs", str(tiny_runs), "--tasks", "drawer", "--episodes", "1",
                "--samples", "1", "--out", str(tmp_path))
     res = json.load(open(tmp_path / "latent_use.json"))
     assert set(res) == {"drawer"}
-    columns = {"fast", "joint", "code_imagined", "code_shuffled", "code_majority", "tau_bins"}
+    columns = {"fast", "joint", "code_imagined", "code_shuffled", "code_majority", "cos_imagined", "cos_shuffled",
+               "tau_bins"}
     assert columns | {f"lawa_{v}" for v in latent_use.VARIANTS} <= set(res["drawer"])
+    assert -1 <= res["drawer"]["cos_imagined"] <= 1 and -1 <= res["drawer"]["cos_shuffled"] <= 1
     assert set(res["drawer"]["tau_bins"]) == {str(t) for t in latent_use.TAU_BINS}
+
+
+def test_target_kinds_repeatability_and_probe(tiny_runs, tiny_data, tmp_path):
+    """Noise-free redraws are the same clip: every kind repeats exactly, and the continuous
+    one finds its own redraw; with the demos' noise the script writes both kinds' scores."""
+    tokenizer = tok_from(tiny_runs)
+    rep = target_kinds.repeatability(tokenizer, ["drawer"], [xarm_env.EVAL_SEED_OFFSET + i for i in range(3)], noise=0.0)
+    for kind in target_kinds.KINDS:
+        assert rep["drawer"][kind]["same"] == pytest.approx([1.0] * 4)
+    assert rep["drawer"]["h"]["retrieval"] == [1.0] * 4  # continuous: three layouts, three distinct targets
+    run_script("experiments/target_kinds.py", "--runs", str(tiny_runs), "--data", str(tiny_data), "--tasks", "drawer",
+               "--seeds", "2", "--probe-demos", "2", "--out", str(tmp_path))
+    res = json.load(open(tmp_path / "target_kinds.json"))
+    assert set(res["repeatability"]["drawer"]) == set(target_kinds.KINDS) == set(res["probe_r2"])
+
+
+def tok_from(runs):
+    return tokenizer.LatentActionTokenizer.from_checkpoint(str(runs / "tokenizer" / "ckpt.pt"))
 
 
 def _probe_episodes(n=20, T=30, seed=0):

@@ -108,6 +108,10 @@ def test_training_losses_and_api():
     m.eval()
     idx, lat = m.encode(frames)
     assert idx.shape == (2, 4, 4) and lat.shape == (2, 4, 4, 32) and torch.equal(lat, m.nsvq.lookup(idx))
+    # The continuous kind: the projected h whose nearest code is that index, not the code itself.
+    same, h = m.encode(frames, "h")
+    assert torch.equal(same, idx) and torch.equal(m.nsvq.nearest(h), idx) and not torch.allclose(h, lat)
+    assert torch.allclose(h.norm(dim=-1), torch.ones(2, 4, 4), atol=1e-5)  # l2_codes: on the unit sphere
     nxt, mask = m.decode(frames[:, 0], lat[:, 0])
     assert nxt.shape == (2, 3, 64, 64) and mask is None
 

@@ -6,11 +6,12 @@ import numpy as np
 import pytest
 import torch
 
+import encoders
 import evaluate
 import wam
 import xarm_env
 
-VOCAB = wam.build_vocabulary(xarm_env.training_instructions())
+VOCAB = encoders.build_vocabulary(xarm_env.training_instructions())
 
 
 def model(mode, **kw):
@@ -389,7 +390,7 @@ def test_padded_targets_change_nothing_and_the_loss_is_a_mean_over_valid_entries
 def test_frozen_encoder_roundtrip():
     cfg = wam.WAMConfig()
     f = torch.rand(2, 3, 3, 64, 64)
-    z = wam.encode_frames(f, cfg)
+    z = encoders.encode_frames(f, cfg)
     assert z.shape == (2, 3, 16, 192)
     pooled = torch.nn.functional.avg_pool2d(f.flatten(0, 1), 2).view(2, 3, 3, 32, 32)
     assert torch.allclose(wam.decode_frames(z, cfg), pooled, atol=1e-6)
@@ -435,14 +436,14 @@ def test_no_proprio_policy_ignores_the_state():
 
 
 def test_model_files_stand_alone():
-    """wam.py and tokenizer.py load without the simulator or the training code."""
+    """wam.py (with encoders.py) and tokenizer.py load without the simulator or the training code."""
     import subprocess
     import sys
     code = ("import sys, wam, tokenizer; "
             "bad = {'xarm_env', 'mujoco', 'gymnasium', 'train', 'evaluate'} & set(sys.modules); "
             "assert not bad, bad")
     subprocess.run([sys.executable, "-c", code], check=True)
-    assert wam.build_vocabulary(["Open the drawer.", "open, the: DRAWER"]) == ["drawer", "open", "the"]
+    assert encoders.build_vocabulary(["Open the drawer.", "open, the: DRAWER"]) == ["drawer", "open", "the"]
 
 
 @torch.no_grad()

@@ -550,9 +550,7 @@ def parse_config(argv=None):
             typ = {"int": int, "float": float, "str": str, "tuple": int_tuple}.get(f.type, f.type) \
                 if isinstance(f.type, str) else {tuple: int_tuple}.get(f.type, f.type)
             add(flag, type=typ, default=f.default, help=text + f" (default: {f.default!r})")
-    a = p.parse_args(argv)
-    del a.help_advanced
-    cfg = make_config(**vars(a))
+    cfg = make_config(**vars(p.parse_args(argv)))
     t, w = cfg.tokenizer, cfg.policy
     checks = [(cfg.stage in STAGES, f"unknown --stage {cfg.stage!r}; choose {', '.join(STAGES)}"),
               (cfg.mode in wam.MODES, f"unknown --mode {cfg.mode!r}; choose from {', '.join(wam.MODES)}"),

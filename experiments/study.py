@@ -152,9 +152,6 @@ def study(out, budget_name="default", data="data", only=None, readme=None, allow
     """Train and evaluate every cell (or those named in `only`) and the latency table,
     then write the report. Finished jobs are skipped, so a rerun resumes. Cells come
     from a committed tree only (unless allow_dirty), so that each names its code."""
-    if _commit().endswith("-dirty") and not allow_dirty:
-        raise ValueError("the working tree has uncommitted changes outside results/ (git status): commit them, "
-                         "so that every cell names the code it came from, or pass --allow-dirty")
     b = STUDY_BUDGETS[budget_name]
     cells, tables, evals = study_plan(b["seeds"], b["ablation_seeds"])
     if only:
@@ -162,6 +159,9 @@ def study(out, budget_name="default", data="data", only=None, readme=None, allow
         if unknown:
             raise ValueError(f"unknown study cell(s) {', '.join(unknown)}; `--list` names the plan's")
         cells = {n: c for n, c in cells.items() if n in only}
+    if _commit().endswith("-dirty") and not allow_dirty:
+        raise ValueError("the working tree has uncommitted changes outside results/ (git status): commit them, "
+                         "so that every cell names the code it came from, or pass --allow-dirty")
     runs, cell_dir = os.path.join(out, "runs"), os.path.join(out, "cells")
     os.makedirs(cell_dir, exist_ok=True)
     common = {"preset": b["preset"], "runs": runs, "data": data}

@@ -71,14 +71,14 @@ def evaluate_tokenizer(model, sampler, batches=8, batch_size=32):
     return out
 
 
-def tokenizer_metrics(path, data="data", batches=8):
+def tokenizer_metrics(path, root="data", batches=8):
     """The metrics of the module docstring for the tokenizer checkpoint at `path`, on the
     mix it was trained on and per source; then the action probe and its baselines."""
     model = tok.LatentActionTokenizer.from_checkpoint(path)
     state = files.load_checkpoint(path)
     trained = json.loads(state.get("sources", "{}"))
-    episodes = files.load_dataset(os.path.join(data, "robot"))  # read once: the val clips and the probe
-    sources = data.load_sources(os.path.join(data, "robot"), os.path.join(data, "ego"), split="val",
+    episodes = files.load_dataset(os.path.join(root, "robot"))  # read once: the val clips and the probe
+    sources = data.load_sources(os.path.join(root, "robot"), os.path.join(root, "ego"), split="val",
                                  use_ego="ego" in trained, robot_episodes=episodes)
     for s in sources:  # the strides and weights the tokenizer was trained with
         if s.name in trained:
@@ -289,10 +289,10 @@ def action_probe(episodes, features, stride, ridge=None, fit_fraction=0.8):
             "gripper_majority": float(np.bincount(ct, minlength=3).max() / len(ct)), "ridge": float(chose)}
 
 
-def tokenizer_table(ckpt, data, out):
-    """Print the metrics of `ckpt` on the held-out clips of `data` as tables; write
+def tokenizer_table(ckpt, root, out):
+    """Print the metrics of `ckpt` on the held-out clips under `root` as tables; write
     <out>/tokenizer_metrics.json."""
-    res = tokenizer_metrics(ckpt, data)
+    res = tokenizer_metrics(ckpt, root)
     keys = [k for k in res if k != "sources" and not k.startswith(("action_probe", "code_"))]
     print("| clips | " + " | ".join(keys) + " |\n|---|" + "---|" * len(keys))
     for name, r in [("all (training mix)", res)] + list(res["sources"].items()):

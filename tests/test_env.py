@@ -428,7 +428,8 @@ def test_an_expert_from_the_scene_takes_over_a_perturbed_episode():
                 stages.append(experts.Expert.from_scene(env).stage)
                 ok = False
                 for t in range(env.max_steps):
-                    taker = experts.Expert.from_scene(env) if t % 2 == 0 else taker
+                    if t % 2 == 0:
+                        taker = experts.Expert.from_scene(env)
                     if env.step(taker.act())[4]["is_success"]:
                         ok = True
                         break

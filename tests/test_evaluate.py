@@ -592,9 +592,9 @@ def test_study_runs_and_resumes(tiny_data, tmp_path):
     assert claims["unperturbed > gaussian"]["mean"] == 100 * (a - lawa["table3"]["gaussian"]["drawer"][0])
     assert res["table5"]["b1"]["lawa_gflop"] < res["table5"]["b1"]["joint_gflop"]
     md = (out / "study.md").read_text()
-    for heading in ("Table 1", "Table 2", "Table 3", "Table 4", "Table 5", "Table 6", "Table 7", "Figure 4",
-                    "Figure 5", "orderings", "Wall-clock"):
-        assert f"## {heading}" in md or heading in md, heading
+    for title in ("Table 1", "Table 2", "Table 3", "Table 4", "Table 5", "Table 6", "Table 7", "Figure 4",
+                  "Figure 5", "orderings", "Wall-clock"):
+        assert f"## {title}" in md or title in md, title
     timing = json.load(open(out / "timing.json"))
     assert {"train lawa_data1_seed0", "eval lawa_data1_seed0", "eval fast_data1_seed0"} <= set(timing)
     # A rerun finds every cell done: it trains and evaluates nothing.

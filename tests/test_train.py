@@ -272,7 +272,7 @@ def test_policy_samples_line_up_in_time():
           "language_instruction": np.array(["open the drawer"] * T)}
 
     class Tokenizer:  # the latent of a transition is the index of the frame it starts from
-        def encode(self, frames):
+        def encode(self, frames, kind="code"):
             first = (frames[:, :-1].mean((2, 3, 4)) * 255).round()
             return None, first[..., None, None].expand(-1, -1, 2, 3)
 

@@ -361,8 +361,10 @@ def test_padded_targets_are_masked():
 def _blank_input(monkeypatch):
     """Every flow time 1 and every noise 0: the noisy input is blank (y_tau = 0), so v_hat
     does not depend on the targets and the loss is the plain MSE of v = -y."""
+    rand = torch.rand  # inputs() still draws its images from a seeded generator
     monkeypatch.setattr(torch, "randn_like", torch.zeros_like)
-    monkeypatch.setattr(torch, "rand", lambda n, device=None: torch.ones(n))
+    monkeypatch.setattr(torch, "rand", lambda *n, generator=None, device=None:
+                        rand(*n, generator=generator) if generator is not None else torch.ones(*n))
 
 
 @torch.no_grad()
@@ -387,13 +389,18 @@ def test_padded_targets_change_nothing_and_the_loss_is_a_mean_over_valid_entries
     assert abs(loss - np.mean(singles)) < 1e-6
 
 
-def test_frozen_encoder_roundtrip():
+def test_frozen_encoder_tokens_are_the_pooled_frame_patches():
+    """z's token n holds the pixels (in [-1, 1]) of the n-th 8x8 patch, row-major, of the
+    2x-pooled frame: undoing the patching gives the pooled frame back."""
     cfg = wam.WAMConfig()
     f = torch.rand(2, 3, 3, 64, 64)
     z = encoders.encode_frames(f, cfg)
     assert z.shape == (2, 3, 16, 192)
     pooled = torch.nn.functional.avg_pool2d(f.flatten(0, 1), 2).view(2, 3, 3, 32, 32)
-    assert torch.allclose(wam.decode_frames(z, cfg), pooled, atol=1e-6)
+    back = z.view(6, 4, 4, 8, 8, 3).permute(0, 5, 1, 3, 2, 4).reshape(2, 3, 3, 32, 32)  # (B, T, C, H, W)
+    assert torch.allclose((back + 1) / 2, pooled, atol=1e-6)
+    token1 = z[0, 0, 1].view(8, 8, 3).permute(2, 0, 1)  # row 0, column 1 of the 4x4 patch grid
+    assert torch.allclose(token1, pooled[0, 0, :, :8, 8:16] * 2 - 1, atol=1e-6)
 
 
 def test_instruction_modulates_the_stem_and_starts_as_identity():

@@ -18,6 +18,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 import files  # noqa: E402
+import scene
 import xarm_env  # noqa: E402
 
 EGO_FPS = 30
@@ -33,7 +34,7 @@ def build_ego_xml(rng):
         size = {"box": f"{r} {r} {r}", "cylinder": f"{r} {r}", "sphere": f"{r}"}[shape]
         rgb = rng.uniform(0.05, 1.0, 3)
         objs.append(f'<body name="obj{i}" pos="{0.3 + 0.1 * i} 0 {r}"><freejoint/>'
-                    f'<geom type="{shape}" size="{size}" mass="0.05" rgba="{xarm_env.fmt_vec(rgb)} 1" '
+                    f'<geom type="{shape}" size="{size}" mass="0.05" rgba="{scene.fmt_vec(rgb)} 1" '
                     f'friction="1 0.01 0.001"/></body>')
     fingers = []
     for j, y in enumerate((-0.03, -0.01, 0.01, 0.03)):
@@ -46,22 +47,22 @@ def build_ego_xml(rng):
     table_rgb1, table_rgb2 = rng.uniform(0.2, 0.95, 3), rng.uniform(0.2, 0.95, 3)
     return f"""
 <mujoco model="ego">
-  <option timestep="{xarm_env.PHYSICS_DT}" gravity="0 0 -9.81"/>
+  <option timestep="{scene.PHYSICS_DT}" gravity="0 0 -9.81"/>
   <visual><quality shadowsize="0" offsamples="0"/><global offwidth="256" offheight="256"/>
     <headlight ambient="{rng.uniform(0.25, 0.45):.3f} 0.35 0.35" diffuse="0.4 0.4 0.4"/></visual>
   <asset>
-    <texture name="t" type="2d" builtin="{rng.choice(['checker', 'gradient'])}" rgb1="{xarm_env.fmt_vec(table_rgb1)}"
-             rgb2="{xarm_env.fmt_vec(table_rgb2)}" width="64" height="64"/>
+    <texture name="t" type="2d" builtin="{rng.choice(['checker', 'gradient'])}" rgb1="{scene.fmt_vec(table_rgb1)}"
+             rgb2="{scene.fmt_vec(table_rgb2)}" width="64" height="64"/>
     <material name="table" texture="t" texrepeat="{rng.integers(2, 9)} {rng.integers(2, 9)}"/>
   </asset>
-  <default><default class="skin"><geom rgba="{xarm_env.fmt_vec(np.array(SKIN) * rng.uniform(0.8, 1.1))} 1"
+  <default><default class="skin"><geom rgba="{scene.fmt_vec(np.array(SKIN) * rng.uniform(0.8, 1.1))} 1"
       contype="0" conaffinity="0"/></default></default>
   <worldbody>
     <light pos="{rng.uniform(0, 0.8):.2f} {rng.uniform(-0.5, 0.5):.2f} 1.5" dir="0 0 -1" diffuse="0.6 0.6 0.6"/>
     <geom name="table" type="box" size="0.8 0.8 0.02" pos="0.4 0 -0.02" material="table"/>
     <geom type="box" size="0.02 1.5 1" pos="{rng.uniform(1.1, 1.4):.2f} 0 0.5"
-          rgba="{xarm_env.fmt_vec(rng.uniform(0.1, 0.9, 3))} 1" contype="0" conaffinity="0"/>
-    <geom type="box" size="0.02 1.5 1" pos="-0.4 0 0.5" rgba="{xarm_env.fmt_vec(rng.uniform(0.1, 0.9, 3))} 1"
+          rgba="{scene.fmt_vec(rng.uniform(0.1, 0.9, 3))} 1" contype="0" conaffinity="0"/>
+    <geom type="box" size="0.02 1.5 1" pos="-0.4 0 0.5" rgba="{scene.fmt_vec(rng.uniform(0.1, 0.9, 3))} 1"
           contype="0" conaffinity="0"/>
     <body name="head" mocap="true" pos="0 0 0.6"><camera name="ego" fovy="65"/></body>
     <body name="hand" mocap="true" pos="0.3 0 0.2">
@@ -128,20 +129,20 @@ def generate_ego_video(seed, image_size=xarm_env.IMAGE_SIZE):
     phase = rng.uniform(0, 2 * np.pi, 3)
     hand_yaw = rng.uniform(-0.6, 0.6)
     offset, attached = None, False
-    substeps = int(round(1.0 / (EGO_FPS * xarm_env.PHYSICS_DT)))
+    substeps = int(round(1.0 / (EGO_FPS * scene.PHYSICS_DT)))
     t = 0
     pos = wps[0][0]
     for (p_next, grip, attach) in wps[1:]:
         n = int(np.linalg.norm(p_next - pos) / speed * EGO_FPS) + 4
         for p in _min_jerk(pos, p_next, n):
             d.mocap_pos[m.body("hand").mocapid[0]] = p
-            d.mocap_quat[m.body("hand").mocapid[0]] = xarm_env.yaw_quat(hand_yaw)
+            d.mocap_quat[m.body("hand").mocapid[0]] = scene.yaw_quat(hand_yaw)
             d.ctrl[:4] = 1.2 * grip
             d.ctrl[4] = -1.0 * grip
             # Head motion: slow sway and a gaze that follows the hand a little.
             head = head0 + 0.03 * np.sin(t / EGO_FPS * np.array([0.9, 1.3, 0.7]) + phase)
             look = 0.6 * look0 + 0.4 * np.r_[p[:2], 0]
-            right, up, f = xarm_env.xyaxes(head, look)
+            right, up, f = scene.xyaxes(head, look)
             q = np.zeros(4)
             mujoco.mju_mat2Quat(q, np.stack([right, up, -f], 1).ravel())
             d.mocap_pos[m.body("head").mocapid[0]], d.mocap_quat[m.body("head").mocapid[0]] = head, q

@@ -23,6 +23,7 @@ import time
 import numpy as np
 
 import files
+import scene
 import xarm_env
 
 class Expert:
@@ -59,7 +60,7 @@ class Expert:
         return ("grip", grip, done)
 
     def _grasp_yaw(self, obj_yaw, period=math.pi / 2):
-        return xarm_env.wrap_angle(obj_yaw - self.env.closing_axis_angle, period)
+        return scene.wrap_angle(obj_yaw - self.env.closing_axis_angle, period)
 
     def _pick(self, body, width, grip_z):
         """Over the object, down the funnel, close until the fingers hold it, lift."""
@@ -89,27 +90,27 @@ class Expert:
 
     def _plan_pick_place(self):
         e = self.env
-        b, w = f"block_{e.target_color}", 2 * xarm_env.BLOCK_HALF
-        plate = lambda: (np.r_[e.model.body_pos[e.model.body("plate").id][:2], xarm_env.PLATE_TOP + xarm_env.BLOCK_HALF + 0.004],
+        b, w = f"block_{e.target_color}", 2 * scene.BLOCK_HALF
+        plate = lambda: (np.r_[e.model.body_pos[e.model.body("plate").id][:2], scene.PLATE_TOP + scene.BLOCK_HALF + 0.004],
                          e.target_yaw)
-        return self._pick(b, w, xarm_env.BLOCK_HALF) + self._place(plate, w)
+        return self._pick(b, w, scene.BLOCK_HALF) + self._place(plate, w)
 
     def _plan_tower(self):
         """Two transfers in the named order: the middle block onto the bottom one, then
         the top block onto the middle one (each released 4 mm above its support)."""
         e = self.env
-        w = 2 * xarm_env.BLOCK_HALF
+        w = 2 * scene.BLOCK_HALF
 
         def on(lower, height):
             return lambda: (np.r_[e.body_pose(f"block_{lower}")[0][:2], height],
                             self._grasp_yaw(e.body_pose(f"block_{lower}")[1]))
-        bottom, middle, top = xarm_env.TOWER
-        return (self._pick(f"block_{middle}", w, xarm_env.BLOCK_HALF) + self._place(on(bottom, 3 * xarm_env.BLOCK_HALF + 0.004), w)
-                + self._pick(f"block_{top}", w, xarm_env.BLOCK_HALF) + self._place(on(middle, 5 * xarm_env.BLOCK_HALF + 0.004), w))
+        bottom, middle, top = scene.TOWER
+        return (self._pick(f"block_{middle}", w, scene.BLOCK_HALF) + self._place(on(bottom, 3 * scene.BLOCK_HALF + 0.004), w)
+                + self._pick(f"block_{top}", w, scene.BLOCK_HALF) + self._place(on(middle, 5 * scene.BLOCK_HALF + 0.004), w))
 
     def _plan_drawer(self):
         e = self.env
-        cab_yaw = xarm_env.quat_yaw(e.model.body_quat[e.model.body("cabinet").id])
+        cab_yaw = scene.quat_yaw(e.model.body_quat[e.model.body("cabinet").id])
         yaw = self._grasp_yaw(cab_yaw, math.pi)  # close the fingers along the pull, across the bar
         out_dir = -np.array([math.cos(cab_yaw), math.sin(cab_yaw)])  # the drawer slides out along the cabinet's -x
         handle = lambda: e.data.geom_xpos[e.model.geom("handle").id].copy()
@@ -123,15 +124,15 @@ class Expert:
     def _plan_insert(self):
         e = self.env
         hole = lambda: e.model.body_pos[e.model.body("fixture").id][:2].copy()
-        grip_z = 2 * xarm_env.PEG_HALF - 0.01  # the pads' lower ends clear the fixture when released
+        grip_z = 2 * scene.PEG_HALF - 0.01  # the pads' lower ends clear the fixture when released
 
         def over_hole():
             # The peg turns with the gripper: align its faces to the hole's (yaw 0, period
             # 90 deg), and aim the peg, not the TCP, at the hole (offset measured live).
             peg, peg_yaw = e.body_pose("peg")
-            in_hand = self._once("peg_in_hand", lambda: xarm_env.wrap_angle(peg_yaw - e.tcp_yaw, math.pi / 2))
+            in_hand = self._once("peg_in_hand", lambda: scene.wrap_angle(peg_yaw - e.tcp_yaw, math.pi / 2))
             tcp = e.tcp_pos
-            return np.r_[hole() + (tcp[:2] - peg[:2]), grip_z + 0.004], xarm_env.wrap_angle(-in_hand, math.pi / 2)
+            return np.r_[hole() + (tcp[:2] - peg[:2]), grip_z + 0.004], scene.wrap_angle(-in_hand, math.pi / 2)
         # A steep funnel: the peg enters the 38 mm hole only once within 3 mm of its axis.
         return self._pick("peg", 0.03, grip_z) + self._place(over_hole, 0.03, lift=0.10, slope=6.0, tol=0.003)
 
@@ -202,10 +203,10 @@ class Expert:
                 return 1 if e.gripper_opening > 0.02 else 2
             handle = e.data.geom_xpos[e.model.geom("handle").id]
             return 1 if e.gripper_command > 0 and np.linalg.norm(e.tcp_pos - handle) < 0.015 else 0
-        w = 2 * xarm_env.BLOCK_HALF
+        w = 2 * scene.BLOCK_HALF
         if task == "tower":
-            _, middle, top = (f"block_{c}" for c in xarm_env.TOWER)  # the bottom block stays put
-            n, h = e.tower_stage(), xarm_env.BLOCK_HALF
+            _, middle, top = (f"block_{c}" for c in scene.TOWER)  # the bottom block stays put
+            n, h = e.tower_stage(), scene.BLOCK_HALF
             if n == 2:
                 return self._transfer_stage(6, top, w, True, h)
             if n == 1 and (e.holds(middle) or (not e.holds(top) and self._just_released(middle))):
@@ -215,13 +216,13 @@ class Expert:
             body = f"block_{e.target_color}"
             p = e.body_pose(body)[0]
             plate = e.model.body_pos[e.model.body("plate").id]
-            on_top = abs(p[2] - xarm_env.PLATE_TOP - xarm_env.BLOCK_HALF) < 0.006
+            on_top = abs(p[2] - scene.PLATE_TOP - scene.BLOCK_HALF) < 0.006
             placed = np.linalg.norm(p[:2] - plate[:2]) < 0.05 and on_top
-            return self._transfer_stage(0, body, w, placed, xarm_env.BLOCK_HALF)
+            return self._transfer_stage(0, body, w, placed, scene.BLOCK_HALF)
         p = e.body_pose("peg")[0]
         hole = e.model.body_pos[e.model.body("fixture").id]
-        placed = np.linalg.norm(p[:2] - hole[:2]) < 0.008 and p[2] < xarm_env.PEG_HALF + 0.02
-        return self._transfer_stage(0, "peg", 0.03, placed, xarm_env.PEG_HALF)
+        placed = np.linalg.norm(p[:2] - hole[:2]) < 0.008 and p[2] < scene.PEG_HALF + 0.02
+        return self._transfer_stage(0, "peg", 0.03, placed, scene.PEG_HALF)
 
     def _just_released(self, body):
         """The gripper still at `body`: within 3 cm across and 5 cm above its centre."""
@@ -271,7 +272,7 @@ class Expert:
                 break
             _, goal_fn, grip, lift, slope, tol = phase
             pos, yaw = goal_fn()
-            dyaw = xarm_env.wrap_angle(yaw - e.target_yaw)
+            dyaw = scene.wrap_angle(yaw - e.target_yaw)
             err_xy = np.linalg.norm(pos[:2] - e.target_pos[:2]) + self.YAW_WEIGHT * abs(dyaw)
             goal = np.clip(np.r_[pos[:2], pos[2] + min(lift, slope * max(0.0, err_xy - tol / 2))],
                            xarm_env.WORKSPACE_LO, xarm_env.WORKSPACE_HI)

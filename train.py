@@ -69,7 +69,7 @@ class TrainConfig:
                                     # fixed, so a shift moves where the block appears to be
     stop_after: int = 0             # stop (checkpointed, resumable) once this step is reached; 0 = never
     tokenizer: tok.TokenizerConfig = field(default_factory=tok.TokenizerConfig)  # the tokenizer's settings
-    policy: wam.WAMConfig = field(default_factory=wam.WAMConfig)  # the policy's (model_configs sets its mode, vocabulary, shapes)
+    policy: wam.WAMConfig = field(default_factory=wam.WAMConfig)  # the policy's (model_configs sets its mode, vocabulary)
 
 
 # The model settings a run may change from the command line, each a flag of its own
@@ -124,15 +124,20 @@ def instruction_vocabulary():
 
 
 def model_configs(cfg, vocab):
-    """The run's tokenizer and WAM configs: its mode and vocabulary, the preset's sizes,
-    and the policy's chunk shaped by the tokenizer's clips (one latent per transition)."""
+    """The run's tokenizer and WAM configs: its mode and vocabulary and the preset's sizes,
+    checked to agree on the chunk's shape."""
     t = cfg.tokenizer
-    w = dataclasses.replace(cfg.policy, mode=cfg.mode, vocab=vocab, state_dim=xarm_env.STATE_DIM)
+    w = dataclasses.replace(cfg.policy, mode=cfg.mode, vocab=vocab)
     if cfg.preset == "tiny":
         t = dataclasses.replace(t, dim=32, heads=2, decoder_layers=1, mask_dim=32)
         w = dataclasses.replace(w, dim=32, heads=2, layers=1, denoise_steps=2)
-    w = dataclasses.replace(w, latent_tokens=t.latent_tokens, code_dim=t.code_dim,
-                            video_stride=t.robot_stride, horizon=t.robot_stride * (t.clip_frames - 1))
+    # LAWA's latents line up with the chunk (one per transition of the tokenizer's clips):
+    # the two configs must agree, and the state is the env's.
+    agree = dict(latent_tokens=t.latent_tokens, code_dim=t.code_dim, video_stride=t.robot_stride,
+                 horizon=t.robot_stride * (t.clip_frames - 1), state_dim=xarm_env.STATE_DIM)
+    wrong = [f"{k} {getattr(w, k)} (the tokenizer's clips need {v})" for k, v in agree.items() if getattr(w, k) != v]
+    if wrong:
+        raise ValueError("the policy's WAMConfig does not fit the tokenizer's: " + ", ".join(wrong))
     return t, w
 
 

@@ -66,10 +66,10 @@ class WAMConfig:
     image_size: int = 64            # camera frames are image_size^2 RGB
     video_pool: int = 2             # frozen encoder: average-pool by this factor ...
     video_patch: int = 8            # ... then patchify: (64/2/8)^2 = 16 tokens of 8*8*3 per frame
-    horizon: int = 8                # H: actions per chunk
+    horizon: int = 8                # H: actions per chunk (LAWA: the tokenizer's clip, 4 transitions x stride 2)
     video_stride: int = 2           # a future frame (and a latent transition) every 2 steps
-    latent_tokens: int = 4          # L: tokenizer tokens per transition
-    code_dim: int = 32              # d_q: tokenizer codebook width
+    latent_tokens: int = 4          # L: tokenizer tokens per transition (the tokenizer's own)
+    code_dim: int = 32              # d_q: tokenizer codebook width (the tokenizer's own)
     latent_target: str = "code"     # l: codebook embeddings (code, the paper) | projected pre-quantisation h_k (h)
     dim: int = 96                   # token width of every expert
     heads: int = 4                  # heads of the joint attention

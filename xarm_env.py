@@ -2,10 +2,7 @@
 LIBERO-Plus and real-robot tasks (Experiments, "Experimental Setup" and
 "Performance on Real-World Tasks").
 
-What is here, top to bottom:
-  * the robot: a UFACTORY xArm7 with a parallel gripper, built from primitive
-    geoms on the real robot's kinematic chain, joint limits and servo gains;
-    `forward_kinematics(q)` is the same chain in numpy;
+What is here, top to bottom (the robot and the objects as MJCF are scene.py's):
   * the four tasks, mirroring the paper's real-world set (Gear/Battery ->
     `insert`, the long-horizon Block/Laboratory -> `tower`, a three-block tower
     built in a named order, RoboCasa's drawers -> `drawer`, language-grounded
@@ -37,15 +34,15 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
+import scene
+
 # ----------------------------------------------------------------------------
 # Constants: control, cameras, tasks
 # ----------------------------------------------------------------------------
 CONTROL_HZ = 10
-PHYSICS_DT = 0.002
-SUBSTEPS = int(round(1.0 / (CONTROL_HZ * PHYSICS_DT)))  # 50 physics steps per action
+SUBSTEPS = int(round(1.0 / (CONTROL_HZ * scene.PHYSICS_DT)))  # 50 physics steps per action
 MAX_DPOS = 0.02  # m per step for |dx|=1  (0.2 m/s)
 MAX_DYAW = 0.15  # rad per step for |dyaw|=1
-FINGER_STROKE = 0.043  # m per finger: 86 mm total, as the real xArm gripper
 WORKSPACE_LO = np.array([0.20, -0.35, 0.012])  # tool centre point bounds (m)
 WORKSPACE_HI = np.array([0.70, 0.35, 0.45])
 IMAGE_SIZE = 64
@@ -57,11 +54,6 @@ STATE_DIM = 17
 STATE_COMMAND_POSE = slice(12, 16)  # target xyz, target yaw: where the executed actions have put the command
 STATE_GRIPPER_COMMAND = 16
 ACTION_DIM = 5  # dx, dy, dz, dyaw, gripper
-
-HOME_Q = np.array([0.0, -0.247, 0.0, 0.909, 0.0, 1.15644, 0.0])
-JOINT_RANGES = np.array([
-    [-6.28319, 6.28319], [-2.059, 2.0944], [-6.28319, 6.28319], [-0.19198, 3.927],
-    [-6.28319, 6.28319], [-1.69297, 3.14159], [-6.28319, 6.28319]])
 
 TASKS = ("pick_place", "tower", "drawer", "insert")
 MAX_STEPS = {"pick_place": 100, "tower": 160, "drawer": 80, "insert": 160}  # 1.7-2.7x the longest demo (noise and fumbles included)
@@ -77,9 +69,7 @@ BENCHMARK_VERSION = 4  # written into info.json; bumped whenever a scene or expe
 EVAL_SEED_OFFSET = 1_000_000
 TEST_SEED_OFFSET = 3_000_000
 SPLIT_SEEDS = {"val": EVAL_SEED_OFFSET, "test": TEST_SEED_OFFSET}
-PICK_PLACE_BLOCKS = 2  # the named block and one distractor, colours drawn from COLORS
-COLORS = {"red": (0.85, 0.15, 0.12), "green": (0.15, 0.7, 0.2),
-          "blue": (0.15, 0.3, 0.85), "yellow": (0.9, 0.8, 0.1)}
+PICK_PLACE_BLOCKS = 2  # the named block and one distractor, colours drawn from scene.COLORS
 
 # Training instructions. `PARAPHRASES` are never used in training: the
 # language perturbation draws from them (zero-shot, as LIBERO-Plus).
@@ -101,264 +91,7 @@ PERTURBATIONS = ("camera", "robot", "language", "light", "background", "noise", 
 def training_instructions():
     """Every instruction a demo can carry (the templates with each colour), sorted:
     the text the policy's language vocabulary is built from."""
-    return sorted({t.format(color=c) for templates in TEMPLATES.values() for t in templates for c in COLORS})
-
-
-# ----------------------------------------------------------------------------
-# Kinematics of the real xArm7 (the chain of MuJoCo Menagerie's xarm7 model)
-# ----------------------------------------------------------------------------
-def _rx(a):
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
-
-
-def _rz(a):
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
-
-
-# (translation in parent frame, fixed rotation about x in degrees) for link1..link7
-XARM7_CHAIN = [
-    ((0.0, 0.0, 0.267), 0), ((0.0, 0.0, 0.0), -90), ((0.0, -0.293, 0.0), 90),
-    ((0.0525, 0.0, 0.0), 90), ((0.0775, -0.3425, 0.0), 90), ((0.0, 0.0, 0.0), 90),
-    ((0.076, 0.097, 0.0), -90)]
-TCP_OFFSET = 0.172  # tool centre point along the gripper base's z axis
-
-
-def forward_kinematics(q):
-    """Tool-centre-point (position[3], rotation[3x3]) in the base mounting frame."""
-    q = np.asarray(q, dtype=np.float64)
-    if q.shape != (7,):
-        raise ValueError(f"forward_kinematics expects 7 joint angles, got shape {q.shape}")
-    R, p = np.eye(3), np.zeros(3)
-    for (t, rx_deg), qi in zip(XARM7_CHAIN, q):
-        p = p + R @ np.array(t)
-        R = R @ _rx(math.radians(rx_deg)) @ _rz(qi)
-    R = R @ _rz(math.pi)  # gripper base: 180 deg about z
-    return p + R @ np.array([0.0, 0.0, TCP_OFFSET]), R
-
-
-# ----------------------------------------------------------------------------
-# The scene in MJCF
-# ----------------------------------------------------------------------------
-def xyaxes(pos, target, up=(0, 0, 1)):
-    """MuJoCo camera axes (x right, y up; it looks along -z) for a look-at."""
-    f = np.asarray(target, float) - np.asarray(pos, float)
-    f /= np.linalg.norm(f)
-    right = np.cross(f, up)
-    right /= np.linalg.norm(right)
-    cam_up = np.cross(right, f)
-    return right, cam_up, f
-
-
-def fmt_vec(v):
-    return " ".join(f"{x:.6g}" for x in np.ravel(v))
-
-
-# The base camera looks down on the object region from the robot's right front, so
-# that a 5 cm block is 8-10 px wide at 64x64 (a low side view left 4 cm blocks 4-5 px).
-BASE_CAM_POS = np.array([0.62, -0.42, 0.52])
-BASE_CAM_TARGET = np.array([0.46, 0.0, 0.04])
-BASE_CAM_FOVY = 40
-BLOCK_HALF = 0.025  # half the edge of the 5 cm blocks (pick_place, tower)
-TOWER = ("red", "green", "blue")  # the tower's blocks, bottom to top: the order its instruction names
-PLATE_TOP = 0.008
-PEG_HALF = 0.025   # half the height of the 5 cm peg (insert): short, so a brush does not tip it
-WALL_HALF = 0.01   # half the height of the insert fixture's walls
-OBJECT_YAW = math.pi / 8  # blocks and the peg start turned by up to +-22.5 deg
-CUBE_LEVER = math.sqrt(2) * BLOCK_HALF  # m a block's corner moves per rad of turn (layout distances)
-CABINET_LEVER = 0.16  # m from the cabinet's centre to its handle (layout distances)
-CABINET_XY = (0.62, 0.0)  # the drawer's cabinet: centre of its region (m),
-CABINET_RANGE = (0.06, 0.15)  # its half-widths in x and y (m),
-CABINET_YAW = math.radians(30)  # and its turn about z: +-30 deg, the opening still toward the robot
-
-
-def _robot_xml():
-    # Link geoms are capsules between successive joint origins; only the hand
-    # collides with the world (contype 2), the arm itself is visual + mask.
-    arm = 'class="arm"'
-    xml = f"""
-    <body name="link_base" pos="0 0 0">
-      <geom {arm} type="cylinder" size="0.06 0.06" pos="0 0 0.06"/>
-      <geom {arm} type="cylinder" size="0.05 0.075" pos="0 0 0.195"/>
-      <body name="link1" pos="0 0 0.267">
-        <joint name="joint1" class="size1" range="-6.28319 6.28319"/>
-        <geom {arm} type="cylinder" size="0.05 0.04"/>
-        <body name="link2" quat="1 -1 0 0">
-          <joint name="joint2" class="size1" range="-2.059 2.0944"/>
-          <geom {arm} type="capsule" size="0.045" fromto="0 0 0 0 -0.293 0"/>
-          <body name="link3" pos="0 -0.293 0" quat="1 1 0 0">
-            <joint name="joint3" class="size2" range="-6.28319 6.28319"/>
-            <geom {arm} type="capsule" size="0.042" fromto="0 0 0 0.0525 0 0"/>
-            <body name="link4" pos="0.0525 0 0" quat="1 1 0 0">
-              <joint name="joint4" class="size2" range="-0.19198 3.927"/>
-              <geom {arm} type="capsule" size="0.04" fromto="0 0 0 0.0775 -0.3425 0"/>
-              <body name="link5" pos="0.0775 -0.3425 0" quat="1 1 0 0">
-                <joint name="joint5" class="size2" range="-6.28319 6.28319"/>
-                <geom {arm} type="cylinder" size="0.038 0.03"/>
-                <body name="link6" quat="1 1 0 0">
-                  <joint name="joint6" class="size3" range="-1.69297 3.14159"/>
-                  <geom {arm} type="capsule" size="0.036" fromto="0 0 0 0.076 0.097 0"/>
-                  <body name="link7" pos="0.076 0.097 0" quat="1 -1 0 0">
-                    <joint name="joint7" class="size3" range="-6.28319 6.28319"/>
-                    <geom {arm} type="cylinder" size="0.035 0.02"/>
-                    <body name="gripper_base" quat="0 0 0 1">
-                      <geom class="hand" type="box" size="0.03 0.065 0.03" pos="0 0 0.08"/>
-                      <geom class="hand" type="cylinder" size="0.035 0.025" pos="0 0 0.025"/>
-                      <camera name="wrist" pos="-0.075 0 0.07" xyaxes="{_wrist_xyaxes()}" fovy="75"/>
-                      <site name="tcp" pos="0 0 {TCP_OFFSET}" size="0.004" rgba="1 0 0 0"/>
-                      <body name="left_finger" pos="0 0.006 0">
-                        <joint name="left_finger" type="slide" axis="0 1 0" range="0 {FINGER_STROKE}"
-                               damping="5" armature="0.01"/>
-                        <geom class="hand" type="box" size="0.012 0.004 0.03" pos="0 0.002 0.13"/>
-                        <geom class="pad" type="box" size="0.011 0.004 0.02" pos="0 0 0.165"/>
-                      </body>
-                      <body name="right_finger" pos="0 -0.006 0">
-                        <joint name="right_finger" type="slide" axis="0 -1 0" range="0 {FINGER_STROKE}"
-                               damping="5" armature="0.01"/>
-                        <geom class="hand" type="box" size="0.012 0.004 0.03" pos="0 -0.002 0.13"/>
-                        <geom class="pad" type="box" size="0.011 0.004 0.02" pos="0 0 0.165"/>
-                      </body>
-                    </body>
-                  </body>
-                </body>
-              </body>
-            </body>
-          </body>
-        </body>
-      </body>
-    </body>"""
-    return xml.replace("<body ", '<body gravcomp="1" ')  # gravity compensation on every link
-
-
-def _wrist_xyaxes():
-    # In the gripper frame, z points out of the tool. Look past the fingers.
-    right, up, _ = xyaxes((-0.075, 0, 0.07), (0.0, 0, 0.2), up=(-1, 0, 0))
-    return fmt_vec(np.concatenate([right, up]))
-
-
-def _task_xml(task):
-    """Objects for one task. Poses are set at reset, so any value here is a default."""
-    h = BLOCK_HALF
-    cube = f'type="box" size="{h} {h} {h}" mass="0.05" class="object"'
-    if task == "pick_place":
-        bodies = "".join(
-            f'<body name="block_{c}" pos="0.4 {0.1 * i - 0.15} {h}"><freejoint/>'
-            f'<geom name="block_{c}" {cube} rgba="{fmt_vec(rgb)} 1"/></body>'
-            for i, (c, rgb) in enumerate(COLORS.items()))
-        return bodies + (f'<body name="plate" pos="0.5 0 0"><geom name="plate" type="cylinder" '
-                         f'size="0.06 {PLATE_TOP / 2}" pos="0 0 {PLATE_TOP / 2}" rgba="0.92 0.92 0.95 1" class="object"/></body>')
-    if task == "tower":
-        return "".join(
-            f'<body name="block_{c}" pos="0.4 {0.1 * i - 0.1} {h}"><freejoint/>'
-            f'<geom name="block_{c}" {cube} rgba="{fmt_vec(COLORS[c])} 1"/></body>'
-            for i, c in enumerate(TOWER))
-    if task == "drawer":
-        # Cabinet opening faces -x (the robot); the drawer slides out along -x. The handle
-        # stands 6 cm off the drawer's front: at 4 cm, a policy's approach 10-15 mm too far
-        # in landed the outer finger on the cabinet top (most of its failed drawer episodes).
-        wall = 'class="object" rgba="0.55 0.4 0.3 1"'
-        return f"""
-        <body name="cabinet" pos="0.62 0 0">
-          <geom {wall} type="box" size="0.1 0.13 0.005" pos="0 0 0.135"/>
-          <geom {wall} type="box" size="0.1 0.005 0.07" pos="0 0.125 0.07"/>
-          <geom {wall} type="box" size="0.1 0.005 0.07" pos="0 -0.125 0.07"/>
-          <geom {wall} type="box" size="0.005 0.13 0.07" pos="0.095 0 0.07"/>
-          <body name="drawer" pos="0 0 0">
-            <joint name="drawer" type="slide" axis="-1 0 0" range="0 0.16" damping="8" frictionloss="0.3"/>
-            <geom class="object" type="box" size="0.09 0.11 0.004" pos="0 0 0.02" rgba="0.7 0.55 0.4 1" mass="0.3"/>
-            <geom class="object" type="box" size="0.006 0.12 0.06" pos="-0.1 0 0.07" rgba="0.75 0.6 0.45 1"/>
-            <geom class="object" type="box" size="0.09 0.004 0.03" pos="0 0.107 0.05" rgba="0.7 0.55 0.4 1"/>
-            <geom class="object" type="box" size="0.09 0.004 0.03" pos="0 -0.107 0.05" rgba="0.7 0.55 0.4 1"/>
-            <geom class="object" type="box" size="0.025 0.006 0.006" pos="-0.131 0.045 0.08" rgba="0.2 0.2 0.2 1"/>
-            <geom class="object" type="box" size="0.025 0.006 0.006" pos="-0.131 -0.045 0.08" rgba="0.2 0.2 0.2 1"/>
-            <geom name="handle" class="object" type="capsule" size="0.008" fromto="-0.16 -0.05 0.08 -0.16 0.05 0.08"
-                  rgba="0.15 0.15 0.15 1"/>
-          </body>
-        </body>"""
-    if task == "insert":
-        # Square peg 30 mm, 5 cm tall; square hole 38 mm (4 mm clearance per side) in
-        # a 2 cm fixture, low enough that the fingers holding the peg pass over it.
-        h, t = 0.019, 0.012
-        wall = 'class="object" rgba="0.45 0.45 0.5 1"'
-        return f"""
-        <body name="peg" pos="0.4 -0.1 {PEG_HALF}"><freejoint/>
-          <geom name="peg" type="box" size="0.015 0.015 {PEG_HALF}" mass="0.1" class="object" rgba="0.9 0.5 0.1 1"/>
-        </body>
-        <body name="fixture" pos="0.5 0.1 0">
-          <geom {wall} type="box" size="{h + t:.4f} {t / 2:.4f} {WALL_HALF}" pos="0 {h + t / 2:.4f} {WALL_HALF}"/>
-          <geom {wall} type="box" size="{h + t:.4f} {t / 2:.4f} {WALL_HALF}" pos="0 {-h - t / 2:.4f} {WALL_HALF}"/>
-          <geom {wall} type="box" size="{t / 2:.4f} {h:.4f} {WALL_HALF}" pos="{h + t / 2:.4f} 0 {WALL_HALF}"/>
-          <geom {wall} type="box" size="{t / 2:.4f} {h:.4f} {WALL_HALF}" pos="{-h - t / 2:.4f} 0 {WALL_HALF}"/>
-        </body>"""
-    raise ValueError(f"unknown task {task!r}; choose from {TASKS}")
-
-
-def build_xml(task):
-    """The whole MJCF for one task: robot, table, lights, cameras and objects."""
-    right, up, _ = xyaxes(BASE_CAM_POS, BASE_CAM_TARGET)
-    return f"""
-<mujoco model="xarm7_{task}">
-  <compiler angle="radian" autolimits="true"/>
-  <option timestep="{PHYSICS_DT}" integrator="implicitfast" cone="elliptic" impratio="10"/>
-  <visual>
-    <quality shadowsize="0" offsamples="0"/>
-    <global offwidth="256" offheight="256"/>
-    <headlight ambient="0.35 0.35 0.35" diffuse="0.4 0.4 0.4"/>
-  </visual>
-  <asset>
-    <texture name="table_tex" type="2d" builtin="checker" rgb1="0.62 0.55 0.45" rgb2="0.58 0.51 0.42"
-             width="64" height="64"/>
-    <material name="table" texture="table_tex" texrepeat="6 6"/>
-  </asset>
-  <default>
-    <default class="arm">
-      <joint axis="0 0 1" armature="0.1" frictionloss="1"/>
-      <geom contype="0" conaffinity="0" rgba="0.92 0.92 0.92 1" group="1"/>
-      <default class="size1"><joint damping="10"/><position kp="1500" kv="150" forcerange="-50 50"/></default>
-      <default class="size2"><joint damping="5"/><position kp="1000" kv="100" forcerange="-30 30"/></default>
-      <default class="size3"><joint damping="2"/><position kp="800" kv="80" forcerange="-20 20"/></default>
-    </default>
-    <default class="hand"><geom contype="2" conaffinity="1" rgba="0.3 0.3 0.32 1" group="1"/></default>
-    <default class="pad"><geom contype="2" conaffinity="1" friction="1.5 0.02 0.001" condim="4"
-                               rgba="0.2 0.2 0.2 1" group="1"/></default>
-    <default class="object"><geom contype="1" conaffinity="1" friction="1.0 0.01 0.001" condim="4"/></default>
-  </default>
-  <worldbody>
-    <light name="key" pos="0.4 -0.4 1.4" dir="0 0.3 -1" diffuse="0.6 0.6 0.6" castshadow="false"/>
-    <geom name="table" type="box" size="0.8 0.8 0.02" pos="0.4 0 -0.02" material="table" class="object"/>
-    <geom name="wall" type="box" size="1.2 0.02 0.8" pos="0.4 0.75 0.4" rgba="0.75 0.8 0.85 1"
-          contype="0" conaffinity="0"/>
-    <geom name="floor" type="plane" size="3 3 0.1" pos="0 0 -0.8" rgba="0.35 0.35 0.4 1"
-          contype="0" conaffinity="0"/>
-    <camera name="base" pos="{fmt_vec(BASE_CAM_POS)}" xyaxes="{fmt_vec(np.concatenate([right, up]))}" fovy="{BASE_CAM_FOVY}"/>
-    <body name="robot" childclass="arm">
-      {_robot_xml()}
-    </body>
-    {_task_xml(task)}
-  </worldbody>
-  <contact>
-    {'<exclude body1="cabinet" body2="drawer"/>' if task == "drawer" else ""}
-  </contact>
-  <actuator>
-    {"".join(f'<position name="act{i}" joint="joint{i}" class="size{1 if i <= 2 else 2 if i <= 5 else 3}"/>' for i in range(1, 8))}
-    <position name="left_finger" joint="left_finger" kp="400" kv="20" forcerange="-12 12"/>
-    <position name="right_finger" joint="right_finger" kp="400" kv="20" forcerange="-12 12"/>
-  </actuator>
-</mujoco>"""
-
-
-def wrap_angle(a, period=2 * math.pi):
-    return (a + period / 2) % period - period / 2
-
-
-def quat_yaw(q):
-    w, x, y, z = q
-    return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-
-
-def yaw_quat(yaw):
-    return np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+    return sorted({t.format(color=c) for templates in TEMPLATES.values() for t in templates for c in scene.COLORS})
 
 
 # ----------------------------------------------------------------------------
@@ -382,12 +115,12 @@ class Perturbation:
         if self.name == "camera":
             az = prng.choice([-1, 1]) * math.radians(35) * sev
             el = math.radians(12) * sev * prng.choice([-1, 1])
-            rel = _rz(az) @ (BASE_CAM_POS - BASE_CAM_TARGET)
+            rel = scene.rot_z(az) @ (scene.BASE_CAM_POS - scene.BASE_CAM_TARGET)
             r_xy, dist = np.linalg.norm(rel[:2]), np.linalg.norm(rel)
             elev = math.atan2(rel[2], r_xy) + el
             rel = np.array([rel[0] / r_xy * dist * math.cos(elev), rel[1] / r_xy * dist * math.cos(elev),
                             dist * math.sin(elev)])
-            env.set_camera_pose("base", BASE_CAM_TARGET + rel, BASE_CAM_TARGET)
+            env.set_camera_pose("base", scene.BASE_CAM_TARGET + rel, scene.BASE_CAM_TARGET)
         elif self.name == "light":
             m.light_diffuse[:] = base["light_diffuse"] * (1 + prng.choice([-0.7, 0.9]) * sev)
             m.light_diffuse[:] *= (1 + 0.4 * sev * prng.uniform(-1, 1, 3))
@@ -409,7 +142,7 @@ class Perturbation:
         """robot: the initial joint angles + N(0, 0.25 s) rad, within the joint limits."""
         if self.name != "robot":
             return q0
-        return np.clip(q0 + prng.normal(0, 0.25 * self.severity, 7), JOINT_RANGES[:, 0], JOINT_RANGES[:, 1])
+        return np.clip(q0 + prng.normal(0, 0.25 * self.severity, 7), scene.JOINT_RANGES[:, 0], scene.JOINT_RANGES[:, 1])
 
     def templates(self, task):
         """language: an instruction paraphrase never used in training."""
@@ -445,7 +178,7 @@ class XArmEnv(gym.Env):
         self.render_seconds = 0.0  # wall time spent rendering observations, for evaluate.py's time budget
         self.perturbation = Perturbation(perturbation, severity)
         self.max_steps = max_steps or MAX_STEPS[task]
-        self.model = mujoco.MjModel.from_xml_string(build_xml(task))
+        self.model = mujoco.MjModel.from_xml_string(scene.build_xml(task))
         self.data = mujoco.MjData(self.model)
         self._ik_data = mujoco.MjData(self.model)  # scratch for IK, never stepped
         m = self.model
@@ -463,7 +196,7 @@ class XArmEnv(gym.Env):
                           "geom_rgba": m.geom_rgba.copy(), "mat_rgba": m.mat_rgba.copy()}
         self._renderer = None
         # R_home: the tool orientation at the home pose; targets are Rz(yaw) @ R_home.
-        self._R_home = forward_kinematics(HOME_Q)[1]
+        self._R_home = scene.forward_kinematics(scene.HOME_Q)[1]
         # Direction the fingers close along, at yaw 0 (world xy): used by experts.
         self.closing_axis_angle = math.atan2(self._R_home[1, 1], self._R_home[0, 1])
         s = self.image_size
@@ -490,11 +223,11 @@ class XArmEnv(gym.Env):
             getattr(m, k)[:] = v
         self.perturbation.edit_scene(self, prng)
         self._place_objects(layout_rng, *self.perturbation.layout(prng))
-        q0 = self.perturbation.initial_joints(HOME_Q.copy(), prng)
+        q0 = self.perturbation.initial_joints(scene.HOME_Q.copy(), prng)
         d.qpos[self._arm_qadr] = q0
         d.ctrl[:7] = q0
-        d.ctrl[7:9] = FINGER_STROKE
-        d.qpos[self._finger_qadr] = FINGER_STROKE
+        d.ctrl[7:9] = scene.FINGER_STROKE
+        d.qpos[self._finger_qadr] = scene.FINGER_STROKE
         mujoco.mj_forward(m, d)
         self._q_target = q0.copy()
         self._target_pos = np.clip(d.site_xpos[self._tcp].copy(), WORKSPACE_LO, WORKSPACE_HI)
@@ -522,38 +255,38 @@ class XArmEnv(gym.Env):
         def set_free(body, xy, z, yaw):
             adr = m.jnt_qposadr[m.body_jntadr[m.body(body).id]]
             d.qpos[adr:adr + 3] = (xy[0], xy[1], z)
-            d.qpos[adr + 3:adr + 7] = yaw_quat(yaw)
+            d.qpos[adr + 3:adr + 7] = scene.yaw_quat(yaw)
 
         self.target_color = None
         if self.task == "pick_place":
-            colors = list(COLORS)
+            colors = list(scene.COLORS)
             chosen = [colors[i] for i in rng.permutation(len(colors))[:PICK_PLACE_BLOCKS]]
             self.target_color = chosen[0]  # the others are distractors
             pts = sample(PICK_PLACE_BLOCKS + 1, 0.11)
             for c in colors:  # unused colours are parked off the table, out of view
-                set_free(f"block_{c}", (0.0, 1.5 + colors.index(c) * 0.1), BLOCK_HALF, 0.0)
+                set_free(f"block_{c}", (0.0, 1.5 + colors.index(c) * 0.1), scene.BLOCK_HALF, 0.0)
             for c, p in zip(chosen, pts[:-1]):
-                set_free(f"block_{c}", p, BLOCK_HALF, rng.uniform(-OBJECT_YAW, OBJECT_YAW))
+                set_free(f"block_{c}", p, scene.BLOCK_HALF, rng.uniform(-scene.OBJECT_YAW, scene.OBJECT_YAW))
             m.body_pos[m.body("plate").id][:2] = pts[-1]
         elif self.task == "tower":
-            for c, p in zip(TOWER, sample(len(TOWER), 0.11)):
-                set_free(f"block_{c}", p, BLOCK_HALF, rng.uniform(-OBJECT_YAW, OBJECT_YAW))
+            for c, p in zip(scene.TOWER, sample(len(scene.TOWER), 0.11)):
+                set_free(f"block_{c}", p, scene.BLOCK_HALF, rng.uniform(-scene.OBJECT_YAW, scene.OBJECT_YAW))
         elif self.task == "drawer":
             # x and yaw as well as y: without yaw, 200 demos covered the cabinet's 6 x 24 cm
             # at about 1 cm spacing and a held-out layout was nearly a training one.
             cab = m.body("cabinet").id
-            x = CABINET_XY[0] + rng.uniform(-CABINET_RANGE[0], CABINET_RANGE[0])
-            y = shift[1] + CABINET_XY[1] + rng.uniform(-CABINET_RANGE[1], CABINET_RANGE[1]) * spread
+            x = scene.CABINET_XY[0] + rng.uniform(-scene.CABINET_RANGE[0], scene.CABINET_RANGE[0])
+            y = shift[1] + scene.CABINET_XY[1] + rng.uniform(-scene.CABINET_RANGE[1], scene.CABINET_RANGE[1]) * spread
             m.body_pos[cab][:2] = (x, y)
-            m.body_quat[cab] = yaw_quat(rng.uniform(-CABINET_YAW, CABINET_YAW))
+            m.body_quat[cab] = scene.yaw_quat(rng.uniform(-scene.CABINET_YAW, scene.CABINET_YAW))
         elif self.task == "insert":
             pts = sample(2, 0.14)
-            set_free("peg", pts[0], PEG_HALF, rng.uniform(-OBJECT_YAW, OBJECT_YAW))
+            set_free("peg", pts[0], scene.PEG_HALF, rng.uniform(-scene.OBJECT_YAW, scene.OBJECT_YAW))
             m.body_pos[m.body("fixture").id][:2] = pts[1]
         mujoco.mj_forward(m, d)
 
     def set_camera_pose(self, camera, pos, target):
-        right, up, f = xyaxes(pos, target)
+        right, up, f = scene.xyaxes(pos, target)
         quat = np.zeros(4)
         mujoco.mju_mat2Quat(quat, np.stack([right, up, -f], axis=1).ravel())
         cid = self._cam_ids[camera]
@@ -585,7 +318,7 @@ class XArmEnv(gym.Env):
         self._q_target = self.solve_ik(self._target_pos, self._target_yaw, self._q_target)
         d = self.data
         d.ctrl[:7] = self._q_target
-        d.ctrl[7:9] = FINGER_STROKE * (1.0 - self._gripper_cmd) / 2.0
+        d.ctrl[7:9] = scene.FINGER_STROKE * (1.0 - self._gripper_cmd) / 2.0
         mujoco.mj_step(self.model, d, nstep=SUBSTEPS)
         unstable = not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel)))
         if unstable:  # keep rendering possible: restore a finite state, report failure
@@ -612,7 +345,7 @@ class XArmEnv(gym.Env):
         """Damped-least-squares IK on the TCP position and orientation Rz(yaw) R_home,
         with a null-space pull toward the home posture; joint limits respected."""
         m, d = self.model, self._ik_data
-        R_t = _rz(yaw) @ self._R_home
+        R_t = scene.rot_z(yaw) @ self._R_home
         q = q_init.copy()
         jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
         for _ in range(iters):
@@ -630,8 +363,8 @@ class XArmEnv(gym.Env):
             JJt = J @ J.T + damping ** 2 * np.eye(6)
             dq = J.T @ np.linalg.solve(JJt, err)
             null = np.eye(7) - J.T @ np.linalg.solve(JJt, J)
-            dq += null @ (0.1 * (HOME_Q - q))
-            q = np.clip(q + dq, JOINT_RANGES[:, 0], JOINT_RANGES[:, 1])
+            dq += null @ (0.1 * (scene.HOME_Q - q))
+            q = np.clip(q + dq, scene.JOINT_RANGES[:, 0], scene.JOINT_RANGES[:, 1])
         return q
 
     # ---------------- observation ----------------
@@ -654,7 +387,7 @@ class XArmEnv(gym.Env):
 
     @property
     def gripper_opening(self):
-        """Finger travel summed over both fingers (m): 0 closed, 2 x FINGER_STROKE open."""
+        """Finger travel summed over both fingers (m): 0 closed, 2 x scene.FINGER_STROKE open."""
         return float(self.data.qpos[self._finger_qadr].sum())
 
     @property
@@ -720,7 +453,7 @@ class XArmEnv(gym.Env):
     # ---------------- privileged state and success ----------------
     def body_pose(self, name):
         b = self.model.body(name).id
-        return self.data.xpos[b].copy(), quat_yaw(self.data.xquat[b])
+        return self.data.xpos[b].copy(), scene.quat_yaw(self.data.xquat[b])
 
     def _touching_fingers(self, body):
         bid = self.model.body(body).id
@@ -749,7 +482,7 @@ class XArmEnv(gym.Env):
     def _on(self, upper, lower):
         """Block `upper` sits on block `lower`: its centre over `lower`'s top face, one block higher."""
         (u, _), (l, _) = self.body_pose(f"block_{upper}"), self.body_pose(f"block_{lower}")
-        return bool(np.linalg.norm(u[:2] - l[:2]) < BLOCK_HALF and abs(u[2] - l[2] - 2 * BLOCK_HALF) < 0.006)
+        return bool(np.linalg.norm(u[:2] - l[:2]) < scene.BLOCK_HALF and abs(u[2] - l[2] - 2 * scene.BLOCK_HALF) < 0.006)
 
     def layout_vector(self):
         """The reset's layout as one vector in metres, for measuring how new a held-out
@@ -757,16 +490,16 @@ class XArmEnv(gym.Env):
         peg's half-diagonal; the cabinet's 16 cm to its handle), modulo its symmetry.
         pick_place lists the named block, the distractor, then the plate (colours apart)."""
         m = self.model
-        cube = lambda b: [*self.body_pose(b)[0][:2], CUBE_LEVER * wrap_angle(self.body_pose(b)[1], math.pi / 2)]
+        cube = lambda b: [*self.body_pose(b)[0][:2], scene.CUBE_LEVER * scene.wrap_angle(self.body_pose(b)[1], math.pi / 2)]
         if self.task == "pick_place":
-            others = [c for c in COLORS if c != self.target_color and self.body_pose(f"block_{c}")[0][1] < 1.0]
+            others = [c for c in scene.COLORS if c != self.target_color and self.body_pose(f"block_{c}")[0][1] < 1.0]
             v = cube(f"block_{self.target_color}") + sum((cube(f"block_{c}") for c in others), [])
             v += list(m.body_pos[m.body("plate").id][:2])
         elif self.task == "tower":
-            v = sum((cube(f"block_{c}") for c in TOWER), [])
+            v = sum((cube(f"block_{c}") for c in scene.TOWER), [])
         elif self.task == "drawer":
             cab = m.body("cabinet").id
-            v = [*m.body_pos[cab][:2], CABINET_LEVER * quat_yaw(m.body_quat[cab])]
+            v = [*m.body_pos[cab][:2], scene.CABINET_LEVER * scene.quat_yaw(m.body_quat[cab])]
         else:
             v = cube("peg") + list(m.body_pos[m.body("fixture").id][:2])
         return np.array(v)
@@ -774,10 +507,10 @@ class XArmEnv(gym.Env):
     def tower_stage(self):
         """How many of the tower's placements stand (0, 1 or 2), counted from the bottom:
         what a policy reads from the images to know which transfer comes next."""
-        if self.body_pose(f"block_{TOWER[0]}")[0][2] > BLOCK_HALF + 0.005:
+        if self.body_pose(f"block_{scene.TOWER[0]}")[0][2] > scene.BLOCK_HALF + 0.005:
             return 0
         n = 0
-        while n + 1 < len(TOWER) and self._on(TOWER[n + 1], TOWER[n]):
+        while n + 1 < len(scene.TOWER) and self._on(scene.TOWER[n + 1], scene.TOWER[n]):
             n += 1
         return n
 
@@ -787,7 +520,7 @@ class XArmEnv(gym.Env):
         if self.task == "drawer":
             return self.data.geom_xpos[self.model.geom("handle").id].copy()
         if self.task == "tower":
-            return self.body_pose(f"block_{TOWER[min(self.tower_stage() + 1, len(TOWER) - 1)]}")[0]
+            return self.body_pose(f"block_{scene.TOWER[min(self.tower_stage() + 1, len(scene.TOWER) - 1)]}")[0]
         body = {"pick_place": f"block_{self.target_color}", "insert": "peg"}[self.task]
         return self.body_pose(body)[0]
 
@@ -798,11 +531,11 @@ class XArmEnv(gym.Env):
             b = f"block_{self.target_color}"
             p, _ = self.body_pose(b)
             plate = self.model.body_pos[self.model.body("plate").id]
-            return bool(np.linalg.norm(p[:2] - plate[:2]) < 0.05 and abs(p[2] - PLATE_TOP - BLOCK_HALF) < 0.004
+            return bool(np.linalg.norm(p[:2] - plate[:2]) < 0.05 and abs(p[2] - scene.PLATE_TOP - scene.BLOCK_HALF) < 0.004
                         and self._resting(b))
         if self.task == "tower":
             # Both placements stand, in the named order, and every block rests released.
-            return bool(self.tower_stage() == len(TOWER) - 1 and all(self._resting(f"block_{c}") for c in TOWER))
+            return bool(self.tower_stage() == len(scene.TOWER) - 1 and all(self._resting(f"block_{c}") for c in scene.TOWER))
         if self.task == "drawer":
             return bool(self.data.qpos[self.model.jnt_qposadr[self.model.joint("drawer").id]] > 0.10)
         if self.task == "insert":
@@ -811,8 +544,8 @@ class XArmEnv(gym.Env):
             # released. Lying across the fixture, a peg's centre is as low and as central.
             p, yaw = self.body_pose("peg")
             hole = self.model.body_pos[self.model.body("fixture").id]
-            return bool(np.linalg.norm(p[:2] - hole[:2]) < 0.008 and p[2] - PEG_HALF < 2 * WALL_HALF - 0.008
-                        and abs(wrap_angle(yaw, math.pi / 2)) < math.radians(15)
+            return bool(np.linalg.norm(p[:2] - hole[:2]) < 0.008 and p[2] - scene.PEG_HALF < 2 * scene.WALL_HALF - 0.008
+                        and abs(scene.wrap_angle(yaw, math.pi / 2)) < math.radians(15)
                         and self._resting("peg", max_tilt=math.radians(10), cube=False))
         return False
 

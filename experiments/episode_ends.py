@@ -18,6 +18,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # the repository root
 import batched  # noqa: E402
 import evaluate  # noqa: E402
+import scene
 import xarm_env  # noqa: E402
 
 
@@ -28,11 +29,11 @@ def episode_end(env):
         hole = env.model.body_pos[env.model.body("fixture").id]
         R = env.data.xmat[env.model.body("peg").id].reshape(3, 3)
         return {"xy_mm": round(1000 * float(np.linalg.norm(p[:2] - hole[:2])), 1),
-                "bottom_mm": round(1000 * (p[2] - xarm_env.PEG_HALF), 1),
+                "bottom_mm": round(1000 * (p[2] - scene.PEG_HALF), 1),
                 "tilt_deg": round(math.degrees(math.acos(min(1.0, abs(R[2, 2])))), 1),
-                "yaw_deg": round(math.degrees(xarm_env.wrap_angle(yaw, math.pi / 2)), 1),
+                "yaw_deg": round(math.degrees(scene.wrap_angle(yaw, math.pi / 2)), 1),
                 "held": env._touching_fingers("peg")}
-    return {"stage": env.tower_stage(), "held": [c for c in xarm_env.TOWER if env._touching_fingers(f"block_{c}")]}
+    return {"stage": env.tower_stage(), "held": [c for c in scene.TOWER if env._touching_fingers(f"block_{c}")]}
 
 
 def main(argv=None):

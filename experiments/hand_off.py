@@ -25,6 +25,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import evaluate  # noqa: E402
 import experts  # noqa: E402
 import files  # noqa: E402
+import scene
 import xarm_env  # noqa: E402
 
 OFFSETS_MM = (5, 10, 15)
@@ -92,7 +93,7 @@ def measure(models, episodes, seed0):
             for seed in range(seed0, seed0 + episodes):
                 if task == "tower":
                     obs = tower_hand_off(env, seed)
-                    want = None if obs is None else env.body_pose(f"block_{xarm_env.TOWER[2]}")[0][:2] - env.tcp_pos[:2]
+                    want = None if obs is None else env.body_pose(f"block_{scene.TOWER[2]}")[0][:2] - env.tcp_pos[:2]
                 else:  # back to the axis from where the peg is (it hangs a few mm from where it was aimed)
                     obs, _ = insert_hand_off(env, seed, d)
                     want = env.model.body_pos[env.model.body("fixture").id][:2] - env.body_pose("peg")[0][:2]

@@ -1,27 +1,24 @@
 """The study: every table and figure of the paper's experiments at CPU scale, numbered as
 the paper numbers them, at the README's defaults, on the test seeds (Experiments).
 
-  python experiments/study.py                  # the whole plan (about 15 h on 2 cores), resumable
+  python experiments/study.py                  # the whole plan (19 h on 2 cores at the last defaults), resumable
   python experiments/study.py --list           # its cells, and what each one feeds
   python experiments/study.py --cells lawa_data1_seed0,fast_data1_seed0    # a part of it
   python experiments/study.py --report         # the tables from the cells finished so far
   python experiments/study.py --budget tiny    # the whole pipeline in a minute (the tests)
 
-Table 1: Fast-WAM, Joint-WAM, LAWA, few-shot (10% of the demos) and full, three training
-seeds. Table 2: the seven perturbations at severity 1 and 0.5 (each mode's first seed).
-Table 3: Gaussian, shuffle and the oracle on every full-data LAWA seed. Table 4: without
-the egocentric clips. Table 5: latency per chunk at batch 1 and the evaluation's batch,
-with GFLOP. Table 6: the components. Table 7: Fast-WAM and LAWA at 25 / 50 / 100% of the
-demos. Figure 4: both modes' attention on the same expert-driven states. Figure 5: 10 /
-50 / 100% of the egocentric clips.
+Table 1: every mode, few-shot (10% of the demos) and full, three training seeds. Table 2:
+seven perturbations at severity 1 and 0.5. Table 3: Gaussian, shuffle and the oracle on
+every full-data LAWA seed. Table 4: without the egocentric clips. Table 5: latency and
+GFLOP per chunk. Table 6: the components. Table 7: 25 / 50 / 100% of the demos. Figure 4:
+attention on the same expert-driven states. Figure 5: 10 / 50 / 100% of the clips.
 
-A cell is one policy, trained by train.py's stages at their defaults (`python train.py`
-with the cell's flags) and evaluated on the test seeds by evaluate.py's functions, with
-every table that reads it, in one job; its result is a small JSON file of per-episode
-outcomes (<out>/cells/<name>.json). A finished cell needs neither its checkpoint nor a
-rerun, so the study can run in parts, across machines or sessions, and its report is
-built from whatever cells exist. Every ordering the paper claims is a paired difference
-on the same test episodes, with one word: reproduced, not reproduced, or unsettled.
+A cell is one policy, trained by train.run at the defaults with the cell's flags and
+evaluated on the test seeds by every table that reads it, in one job; it leaves a small
+JSON file of per-episode outcomes (<out>/cells/<name>.json) and needs neither its
+checkpoint nor a rerun, so the study runs in parts, across sessions, and the report reads
+whatever cells exist. Each ordering the paper claims is a paired difference on the same
+test episodes with one word of VERDICTS.
 """
 import argparse
 import os
@@ -223,8 +220,7 @@ def _train(fields):
     try:
         train.run(cfg)
     except train.Interrupted as e:
-        if e.by_signal:
-            return "interrupted"
+        return "interrupted" if e.by_signal else None
 
 
 def outcomes(records, seed0, episodes):
@@ -506,8 +502,7 @@ def report(out, budget_name="default", readme=None):
     rows = [["unperturbed", _fmt(group(lawa)), "", f"{PAPER['table3']['unperturbed']}"]]
     for row in TABLE3_ROWS:  # each row's cost: unperturbed - row, paired on the same episodes
         c = contrast([(1, lawa, ("success",)), (-1, lawa, ("table3", row))])
-        cost = ("—" if c is None else
-                f"{_contrast(c)}, over {c['interval']}")
+        cost = "—" if c is None else f"{_contrast(c)}, over {c['interval']}"
         rows.append([row, _fmt(group(lawa, ("table3", row))), cost, f"{PAPER['table3'].get(row, '')}"])
     section("Table 3: LAWA's latent state perturbed, or the expert's true future latents (oracle)",
             ["latent input", "LAWA", "cost (unperturbed - row)", "paper"], rows)
@@ -531,18 +526,13 @@ def report(out, budget_name="default", readme=None):
                     + [f"{p['lawa'] / p['joint']:.3f}", f"{p['lawa'] / p['fast']:.3f}"])
         section("Table 5: latency per action chunk (this CPU)",
                 ["batch", "fast ms", "joint ms", "lawa ms", "LAWA/Joint", "LAWA/Fast"], rows)
-    rows = []
-    for row, _, _ in TABLE6_ROWS:
-        rows.append([row] + [_fmt(group(tables["table6"][(row, f)])) for f in (FEW_SHOT, 1.0)]
-                    + [" / ".join(f"{v}" for v in PAPER["table6"][row])])
+    rows = [[row] + [_fmt(group(tables["table6"][(row, f)])) for f in (FEW_SHOT, 1.0)]
+            + [" / ".join(f"{v}" for v in PAPER["table6"][row])] for row, _, _ in TABLE6_ROWS]
     section("Table 6: components (LA latent action, EP ego pre-training, auxiliary loss)",
             ["row", "few-shot", "full", "paper (few-shot / full)"], rows)
-    rows = []
-    for m in ("fast", "lawa"):
-        for f in DATA_SCALE:
-            g = tables["table7"][(m, f)]
-            rows.append([m, f"{100 * f:g}%"] + [_fmt(group(g, task=t)) for t in tasks] + [_fmt(group(g)),
-                                                                                          f"{PAPER['table7'][(m, f)]}"])
+    t7 = tables["table7"]
+    rows = [[m, f"{100 * f:g}%"] + [_fmt(group(t7[(m, f)], task=t)) for t in tasks]
+            + [_fmt(group(t7[(m, f)])), f"{PAPER['table7'][(m, f)]}"] for m in ("fast", "lawa") for f in DATA_SCALE]
     section("Table 7: shares of the demos (the paper's real-robot table: Gear, Battery, Block, Laboratory)",
             ["mode", "demos"] + tasks + ["average", "paper (average)"], rows,
             "`tower` (two transfers in a fixed order) stands for Block and Laboratory, `insert` for Gear and Battery.")

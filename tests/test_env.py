@@ -11,6 +11,7 @@ from gymnasium.utils.env_checker import check_env
 import egocentric
 import experts
 import files
+import scene
 import xarm_env
 from conftest import run_script
 
@@ -38,24 +39,24 @@ def _modified_dh_fk(q):
     for (a, d, al), th in zip(table, q):
         ca, sa, ct, st = math.cos(math.radians(al)), math.sin(math.radians(al)), math.cos(th), math.sin(th)
         T = T @ np.array([[ct, -st, 0, a], [st * ca, ct * ca, -sa, -sa * d], [st * sa, ct * sa, ca, ca * d], [0, 0, 0, 1]])
-    return T[:3, 3] + T[:3, :3] @ np.array([0, 0, xarm_env.TCP_OFFSET])
+    return T[:3, 3] + T[:3, :3] @ np.array([0, 0, scene.TCP_OFFSET])
 
 
 def test_forward_kinematics_matches_real_xarm7_and_mujoco():
     env = xarm_env.make_env("pick_place")
     rng = np.random.default_rng(0)
     for _ in range(20):
-        q = rng.uniform(xarm_env.JOINT_RANGES[:, 0], xarm_env.JOINT_RANGES[:, 1]).clip(-3, 3)
-        p, R = xarm_env.forward_kinematics(q)
+        q = rng.uniform(scene.JOINT_RANGES[:, 0], scene.JOINT_RANGES[:, 1]).clip(-3, 3)
+        p, R = scene.forward_kinematics(q)
         assert np.abs(p - _modified_dh_fk(q)).max() < 1e-3  # millimetre agreement with the real robot
         env.data.qpos[env._arm_qadr] = q
         mujoco.mj_forward(env.model, env.data)
         assert np.allclose(p, env.data.site_xpos[env._tcp], atol=1e-9)
         assert np.allclose(R, env.data.site_xmat[env._tcp].reshape(3, 3), atol=1e-9)
-    p, R = xarm_env.forward_kinematics(xarm_env.HOME_Q)
+    p, R = scene.forward_kinematics(scene.HOME_Q)
     assert abs(p[0] - 0.40) < 0.005 and abs(p[2] - 0.23) < 0.005 and R[2, 2] < -0.99  # pointing down
     with pytest.raises(ValueError, match="7 joint angles"):
-        xarm_env.forward_kinematics(np.zeros(6))
+        scene.forward_kinematics(np.zeros(6))
 
 
 def test_ik_tracks_targets_within_joint_limits():
@@ -66,7 +67,7 @@ def test_ik_tracks_targets_within_joint_limits():
     for _ in range(5):  # the servos trail a moving target by about one step; let them settle
         env.step(np.array([0, 0, 0, 0, 1.0]))
     q = env.state()[5:12]
-    assert np.all(q >= xarm_env.JOINT_RANGES[:, 0] - 1e-6) and np.all(q <= xarm_env.JOINT_RANGES[:, 1] + 1e-6)
+    assert np.all(q >= scene.JOINT_RANGES[:, 0] - 1e-6) and np.all(q <= scene.JOINT_RANGES[:, 1] + 1e-6)
     assert np.linalg.norm(env.state()[:3] - env.target_pos) < 0.005
 
 
@@ -122,7 +123,7 @@ def test_success_cannot_be_fooled_by_lifting():
     # Holding it over the plate at placing height does not count either.
     plate = env.model.body_pos[env.model.body("plate").id][:2]
     for _ in range(30):
-        d = np.r_[plate, xarm_env.PLATE_TOP + xarm_env.BLOCK_HALF + 0.004] - env.target_pos
+        d = np.r_[plate, scene.PLATE_TOP + scene.BLOCK_HALF + 0.004] - env.target_pos
         env.step(np.r_[np.clip(d / xarm_env.MAX_DPOS, -1, 1), 0, 1])
     assert not env.is_success()
 
@@ -167,7 +168,7 @@ def test_each_perturbation_changes_what_it_names_and_nothing_else(name):
     pert = xarm_env.make_env("pick_place", perturbation=name, severity=1.0)
     oc, _ = clean.reset(seed=5)
     op, _ = pert.reset(seed=5)
-    objects = lambda env: np.concatenate([env.body_pose(f"block_{c}")[0] for c in xarm_env.COLORS]
+    objects = lambda env: np.concatenate([env.body_pose(f"block_{c}")[0] for c in scene.COLORS]
                                          + [env.model.body_pos[env.model.body("plate").id]])
     same = {
         "state": np.array_equal(oc["state"], op["state"]),
@@ -192,8 +193,8 @@ def test_perturbations_grow_with_severity_and_are_undone_at_the_next_reset(name)
     the same env reset unperturbed afterwards is bit-equal to a clean one."""
     clean = xarm_env.make_env("pick_place")
     oc, _ = clean.reset(seed=5)
-    objects = lambda env: np.concatenate([env.body_pose(f"block_{c}")[0] for c in xarm_env.COLORS])
-    scene = lambda env: np.concatenate([np.ravel(getattr(env.model, k)) for k in env.scene_defaults])
+    objects = lambda env: np.concatenate([env.body_pose(f"block_{c}")[0] for c in scene.COLORS])
+    model_arrays = lambda env: np.concatenate([np.ravel(getattr(env.model, k)) for k in env.scene_defaults])
 
     def change(env, obs):
         if name == "robot":
@@ -202,7 +203,7 @@ def test_perturbations_grow_with_severity_and_are_undone_at_the_next_reset(name)
             return np.abs(objects(env) - objects(clean)).max()
         if name == "noise":
             return np.abs(obs["base"].astype(float) - oc["base"]).mean()
-        return np.abs(scene(env) - scene(clean)).max()  # camera, light, background: the model's arrays
+        return np.abs(model_arrays(env) - model_arrays(clean)).max()  # camera, light, background: the model's arrays
 
     sizes = {}
     for sev in (0.5, 1.0):
@@ -219,7 +220,7 @@ def test_perturbations_grow_with_severity_and_are_undone_at_the_next_reset(name)
     obs, _ = env.reset(seed=5)
     for k in ("state", "base", "wrist"):
         assert np.array_equal(obs[k], oc[k]), k
-    assert obs["instruction"] == oc["instruction"] and np.array_equal(scene(env), scene(clean))
+    assert obs["instruction"] == oc["instruction"] and np.array_equal(model_arrays(env), model_arrays(clean))
     env.close(), clean.close()
 
 
@@ -360,7 +361,7 @@ def test_layout_vector_follows_each_object():
     dv = env.layout_vector() - v0
     assert np.allclose(dv, np.eye(9)[3] * 0.01, atol=1e-9)
     q = env.data.qpos[adr + 3:adr + 7].copy()
-    mujoco.mju_mulQuat(env.data.qpos[adr + 3:adr + 7], xarm_env.yaw_quat(math.pi / 2), q)
+    mujoco.mju_mulQuat(env.data.qpos[adr + 3:adr + 7], scene.yaw_quat(math.pi / 2), q)
     mujoco.mj_forward(env.model, env.data)
     assert np.allclose(env.layout_vector() - v0, np.eye(9)[3] * 0.01, atol=1e-6)
 

@@ -15,6 +15,7 @@ from experiments import figure4, hand_off, heading, latency, learning_curve, stu
 import stats
 import tokenizer
 import wam
+import scene
 import xarm_env
 from conftest import run_script
 
@@ -366,7 +367,7 @@ def test_hand_off_states_are_what_they_say_and_the_script_reports_them(tiny_runs
         obs, aimed = hand_off.insert_hand_off(env, xarm_env.EVAL_SEED_OFFSET, d)
         peg = env.body_pose("peg")[0]
         assert obs is not None and env.holds("peg") and abs(np.linalg.norm(aimed) - d / 1000) < 1e-9
-        assert abs(np.linalg.norm(peg[:2] - hole) - d / 1000) < 0.006 and peg[2] > xarm_env.PEG_HALF + 0.02
+        assert abs(np.linalg.norm(peg[:2] - hole) - d / 1000) < 0.006 and peg[2] > scene.PEG_HALF + 0.02
     env.close()
     p = run_script("experiments/hand_off.py", "--runs", str(tiny_runs), "--modes", "lawa", "--episodes", "1",
                    "--out", str(tmp_path), "--json")

@@ -13,8 +13,9 @@ import numpy as np
 import pytest
 
 import experts
+import scene
 import xarm_env
-from xarm_env import BLOCK_HALF, PEG_HALF, PLATE_TOP, TOWER, WALL_HALF
+from scene import BLOCK_HALF, PEG_HALF, PLATE_TOP, TOWER, WALL_HALF
 
 HOLD_OPEN = np.array([0, 0, 0, 0, -1.0], np.float32)
 
@@ -22,7 +23,7 @@ HOLD_OPEN = np.array([0, 0, 0, 0, -1.0], np.float32)
 def _quat(yaw=0.0, roll=0.0):
     """Rz(yaw) Rx(roll) as a (w, x, y, z) quaternion."""
     q = np.zeros(4)
-    mujoco.mju_mulQuat(q, xarm_env.yaw_quat(yaw), np.array([math.cos(roll / 2), math.sin(roll / 2), 0, 0]))
+    mujoco.mju_mulQuat(q, scene.yaw_quat(yaw), np.array([math.cos(roll / 2), math.sin(roll / 2), 0, 0]))
     return q
 
 
@@ -110,7 +111,7 @@ def _plate_scene():
     plate = np.array([0.50, 0.08])
     env.model.body_pos[env.model.body("plate").id][:2] = plate
     named = f"block_{env.target_color}"
-    other = next(f"block_{c}" for c in xarm_env.COLORS
+    other = next(f"block_{c}" for c in scene.COLORS
                  if c != env.target_color and env.body_pose(f"block_{c}")[0][1] < 1.0)
     _place(env, named, (0.42, -0.15, BLOCK_HALF))
     _place(env, other, (0.50, -0.15, BLOCK_HALF))
@@ -224,7 +225,7 @@ def test_drawer_layouts_turn_and_the_expert_follows():
     yaws = []
     for s in range(40):
         env.reset(seed=xarm_env.EVAL_SEED_OFFSET + s)
-        yaws.append(env.layout_vector()[2] / xarm_env.CABINET_LEVER)
+        yaws.append(env.layout_vector()[2] / scene.CABINET_LEVER)
     assert max(yaws) > math.radians(20) and min(yaws) < -math.radians(20)
     turned = int(np.argmax(np.abs(yaws)))
     ok, _, _ = experts.run_expert(env, xarm_env.EVAL_SEED_OFFSET + turned)

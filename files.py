@@ -112,3 +112,18 @@ def save_image(path, rgb):
     import cv2
     with atomic_path(path) as tmp:
         cv2.imwrite(tmp, rgb[..., ::-1])
+
+
+def text_around_block(path, begin, end):
+    """The text of `path` before and after its one block from a line `begin` to a line `end`."""
+    text = open(path).read()
+    if text.count(begin) != 1 or text.count(end) != 1 or text.index(begin) > text.index(end):
+        raise ValueError(f"{path} needs one marked block: a line {begin!r}, then one {end!r}")
+    head, rest = text.split(begin)
+    return head, rest.split(end, 1)[1]
+
+
+def replace_block(path, begin, end, block):
+    """Replace the text between the lines `begin` and `end` in `path` (atomically)."""
+    head, tail = text_around_block(path, begin, end)
+    write_text(path, head + begin + "\n" + block + "\n" + end + tail)

@@ -39,6 +39,7 @@ import train  # noqa: E402
 import wam  # noqa: E402
 import xarm_env  # noqa: E402
 from experiments import figure4, latency  # noqa: E402
+from experiments.paper import FEW_SHOT, PAPER  # noqa: E402
 
 # The study's budgets. "default" is the README's: train.py's default steps (the preset's),
 # 50 test episodes per task, Table 2 at 20; "tiny" is for the tests.
@@ -51,7 +52,6 @@ STUDY_BUDGETS = {
                  perturb_episodes=1, severities=(1.0,), latency_chunks=3, latency_batches=(1,),
                  num_envs=batched.NUM_ENVS, workers=0),
 }
-FEW_SHOT = 0.1
 DATA_SCALE = (0.25, 0.5, 1.0)   # Table 7's shares of the demos
 EGO_SCALE = (0.1, 0.5, 1.0)     # Figure 5's shares of the egocentric clips
 TABLE3_ROWS = ("gaussian", "shuffle", "oracle")
@@ -61,30 +61,6 @@ TABLE6_ROWS = (("none", "fast", dict(no_ego=True)), ("+LA", "lawa", dict(no_ego=
                ("+LA+EP", "lawa", dict(aux="none")), ("+LA+EP+Flow", "lawa", dict(aux="flow", aux_grad=1.0)),
                ("+LA+EP+Mask", "lawa", dict(aux="mask", aux_grad=1.0)))
 
-# The paper's numbers, printed beside ours: Table 1 (RoboCasa; Table 4's with-ego column is
-# Table 1's), Table 2 (LIBERO-Plus), Table 3, Table 5 (A800), Table 6, Table 7 (real xArm7:
-# Gear, Battery, Block, Laboratory), Figure 5 (LAWA with 10% -> 100% of the ego clips).
-PAPER = {
-    "table1": {("fast", FEW_SHOT): 56.0, ("fast", 1.0): 76.3, ("joint", FEW_SHOT): 64.1, ("joint", 1.0): 78.8,
-               ("lawa", FEW_SHOT): 65.6, ("lawa", 1.0): 80.8},
-    "table2": {"fast": dict(camera=24.9, robot=50.7, language=76.9, light=89.2, background=62.3, noise=58.0,
-                            layout=67.7, total=60.0),
-               "joint": dict(camera=47.2, robot=65.3, language=91.8, light=94.8, background=57.6, noise=61.0,
-                             layout=78.9, total=70.4),
-               "lawa": dict(camera=69.2, robot=66.7, language=62.8, light=96.2, background=64.5, noise=85.5,
-                            layout=78.6, total=74.4)},
-    "table3": {"unperturbed": 80.8, "gaussian": 52.2, "shuffle": 56.4},
-    "table4_noego": {("fast", FEW_SHOT): 54.5, ("fast", 1.0): 74.6, ("joint", FEW_SHOT): 63.1, ("joint", 1.0): 78.3,
-                     ("lawa", FEW_SHOT): 59.7, ("lawa", 1.0): 76.3},
-    "table5_ms": {"fast": 196.5, "joint": 593.1, "lawa": 338.5},
-    "table6": {"none": (54.5, 74.6), "+LA": (59.7, 76.3), "+LA+EP": (64.8, 79.3), "+LA+EP+Flow": (63.5, 78.6),
-               "+LA+EP+Mask": (65.6, 80.8)},
-    "table7": {("fast", 0.25): 8.8, ("lawa", 0.25): 40.0, ("fast", 0.5): 20.0, ("lawa", 0.5): 56.3,
-               ("fast", 1.0): 33.8, ("lawa", 1.0): 67.5},
-    # Figure 5 at 10% of the clips, from its text (100% is Table 1): LAWA 77.2 full and 61.6 few-shot;
-    # Fast-WAM's are Table 1's less the gains the text gives it, 1.0 (full) and 1.1 (few-shot).
-    "figure5": {("lawa", 1.0): 77.2, ("lawa", FEW_SHOT): 61.6, ("fast", 1.0): 75.3, ("fast", FEW_SHOT): 54.9},
-}
 
 
 def cell_name(mode, seed=0, data_fraction=1.0, no_ego=False, ego_fraction=1.0, aux="mask", aux_grad=0.0):
@@ -306,9 +282,25 @@ def episodes(cell, path):
     return out
 
 
-def paired_contrast(loaded, terms, seeds):
+def same_parents(cells, names, about=()):
+    """Refuse a comparison whose cells were trained from different pre-trained parts
+    (tokenizer, video or latent checkpoints, by hash), unless the claim is about that
+    part (`about`: Table 4 compares video and tokenizer pre-trained with and without
+    the egocentric clips). A cell without the record (made before cells kept it) passes."""
+    for kind in ("tokenizer", "video", "latent"):
+        if kind in about:
+            continue
+        hashes = {n: c["parents"][kind]["sha256"] for n, c in zip(names, cells) if kind in (c.get("parents") or {})}
+        if len(set(hashes.values())) > 1:
+            raise ValueError(f"the cells {sorted(hashes)} were trained from different {kind} checkpoints "
+                             f"({', '.join(f'{n}: {h[:12]}' for n, h in sorted(hashes.items()))}): retrain them "
+                             f"from one, or compare them only in a claim about the {kind}")
+
+
+def paired_contrast(loaded, terms, seeds, about=()):
     """A claim's contrast sum_k w_k * success_k (points), each term (w, group, path) a cell
-    group (one cell per training seed) read along `path`, paired on the same episodes.
+    group (one cell per training seed) read along `path`, paired on the same episodes and
+    trained from the same pre-trained parts (but those the claim is `about`).
     Over two or more seeds: the seed-level t-interval of the per-seed values; for one, a
     paired bootstrap over its episodes. Each seed's own episode bootstrap rides along
     ("per_seed_ci95"), so a reader sees where one seed disagrees with the others.
@@ -326,6 +318,7 @@ def paired_contrast(loaded, terms, seeds):
                 break
         if len(cols) < len(terms):
             continue
+        same_parents([loaded[g[s]] for _, g, _ in terms], [g[s] for _, g, _ in terms], about)
         keys = list(cols[0][1])
         if any(set(c) != set(keys) for _, c in cols):
             raise ValueError(f"a claim's cells are not on the same episodes: {[g[s] for _, g, _ in terms]}")
@@ -364,6 +357,12 @@ def verdict(c, paper):
     return word(c["ci95"], paper, one_seed=len(c["per_seed"]) == 1)
 
 
+# The pre-trained parts a table's claims compare (and so may differ between its cells):
+# Table 4 and Figure 5 pre-train with and without (part of) the egocentric clips, Table 6
+# the tokenizer with and without them and its auxiliary loss.
+ABOUT = {"Table 4": ("tokenizer", "video"), "Table 6": ("tokenizer", "video"), "Figure 5": ("tokenizer", "video")}
+
+
 def claims(tables):
     """Every ordering the paper claims, as (table, claim, terms, the paper's contrast)."""
     t1, t4, t6, t7, f5 = (tables[k] for k in ("table1", "table4", "table6", "table7", "figure5"))
@@ -395,7 +394,7 @@ def claims(tables):
         scale_gain = lambda m: PAPER["table1"][(m, f)] - PAPER["figure5"][(m, f)]
         out.append(("Figure 5", f"lawa, 100% > 10% of the ego clips, {label}",
                     [(1, f5[("lawa", f, 1.0)], S), (-1, f5[("lawa", f, 0.1)], S)], scale_gain("lawa")))
-        out.append(("Figure 5", f"lawa gains more than fast from 10% to 100% of the ego clips, {label}",
+        out.append(("Figure 5", f"lawa gains more than fast, 10% -> 100% of the clips, {label}",
                     [(1, f5[("lawa", f, 1.0)], S), (-1, f5[("lawa", f, 0.1)], S),
                      (-1, f5[("fast", f, 1.0)], S), (1, f5[("fast", f, 0.1)], S)],
                     scale_gain("lawa") - scale_gain("fast")))
@@ -465,11 +464,11 @@ def report(out, budget_name="default", readme=None):
 
     contrasts = {}
 
-    def contrast(terms):
+    def contrast(terms, about=()):
         """paired_contrast once per set of terms: Table 3's costs are also two of the claims."""
         key = repr(terms)
         if key not in contrasts:
-            contrasts[key] = paired_contrast(loaded, terms, len(b["seeds"]))
+            contrasts[key] = paired_contrast(loaded, terms, len(b["seeds"]), about)
         return contrasts[key]
 
     def section(title, header, rows, note=""):
@@ -553,7 +552,7 @@ def report(out, budget_name="default", readme=None):
     rows = []
     order = [f"Table {i}" for i in range(1, 8)] + ["Figure 4", "Figure 5"]
     for table, claim, terms, paper in sorted(claims(tables), key=lambda c: order.index(c[0])):
-        c = contrast(terms)
+        c = contrast(terms, ABOUT.get(table, ()))
         res["claims"].append({"table": table, "claim": claim, "paper": paper, **(c or {})})
         if c is None:
             rows.append([table, claim, "—", "", "", "" if paper is None else f"{paper:+.1f}", "not run yet"])
@@ -570,6 +569,15 @@ def report(out, budget_name="default", readme=None):
             "Reproduced: the interval lies above 0; not reproduced: below 0; smaller than the paper's: it includes 0 "
             "and lies below the paper's contrast; unsettled: it includes both; one seed: a single training seed, "
             "whose interval over episodes says nothing about retraining, so no verdict.")
+    shared = {}  # (kind, hash) -> the cells trained from that checkpoint
+    for n, c in sorted(loaded.items()):
+        for kind, parent in (c.get("parents") or {}).items():
+            shared.setdefault((kind, parent["sha256"][:12]), []).append(n)
+    section("Pre-trained parts: which cells share them", ["part", "sha256", "cells"],
+            [[k, h, ", ".join(ns)] for (k, h), ns in sorted(shared.items())],
+            f"{len(loaded) - sum(1 for c in loaded.values() if c.get('parents'))} cell(s) made before cells "
+            f"recorded their parts. A claim's cells share every part but those it is about (Tables 4, 6, "
+            f"Figure 5: the tokenizer and video expert).")
     timing_path = os.path.join(out, "timing.json")
     if os.path.exists(timing_path):
         timing = files.read_json(timing_path)
@@ -581,7 +589,7 @@ def report(out, budget_name="default", readme=None):
     text = "\n".join(md) + "\n"
     if readme:
         listed = f"{len(commits)} commit(s), listed in `{os.path.basename(os.path.normpath(out))}/study.md`"
-        write_readme_block(readme, _readme_block(f"**{title}.** {made(listed)}.", res))
+        files.replace_block(readme, README_BEGIN, README_END, _readme_block(f"**{title}.** {made(listed)}.", res))
     files.write_text(os.path.join(out, "study.md"), text)
     files.write_json(os.path.join(out, "study.json"), res)
     _plot(out, res["groups"], tables, group)
@@ -615,21 +623,6 @@ def _readme_block(header, res):
                   f"{c['interval'].replace('training seeds', 'seeds').replace('episodes (one seed)', 'episodes')} | "
                   f"{'' if c['paper'] is None else format(c['paper'], '+.1f')} | {w} |" for c, w in zip(run, words)]
     return "\n".join(lines)
-
-
-def _readme_parts(path):
-    """The text of `path` before and after its study block (one README_BEGIN, then one README_END)."""
-    text = open(path).read()
-    if text.count(README_BEGIN) != 1 or text.count(README_END) != 1 or text.index(README_BEGIN) > text.index(README_END):
-        raise ValueError(f"{path} needs one study block: a line {README_BEGIN!r}, then one {README_END!r}")
-    head, rest = text.split(README_BEGIN)
-    return head, rest.split(README_END, 1)[1]
-
-
-def write_readme_block(path, block):
-    """Replace the text between README_BEGIN and README_END in `path`."""
-    head, tail = _readme_parts(path)
-    files.write_text(path, head + README_BEGIN + "\n" + block + "\n" + README_END + tail)
 
 
 def _plot(out, groups, tables, group):
@@ -678,7 +671,7 @@ def main(argv=None):
                     and os.path.abspath(a.out) == os.path.join(ROOT, "results") else "")
     try:
         if a.readme and not a.list:
-            _readme_parts(a.readme)  # a README without the block fails now, not after hours of training
+            files.text_around_block(a.readme, README_BEGIN, README_END)  # fails now, not after hours of training
         if a.list:
             b = STUDY_BUDGETS[a.budget]
             cells, tables, evals = study_plan(b["seeds"], b["ablation_seeds"])

@@ -474,7 +474,7 @@ def test_study_plan_covers_the_papers_comparisons():
     f5 = {claim: paper for table, claim, _, paper in study.claims(tables) if table == "Figure 5"}
     assert f5["lawa, 100% > 10% of the ego clips, full"] == pytest.approx(3.6)
     assert f5["lawa, 100% > 10% of the ego clips, few-shot"] == pytest.approx(4.0)
-    assert f5["lawa gains more than fast from 10% to 100% of the ego clips, few-shot"] == pytest.approx(2.9)
+    assert f5["lawa gains more than fast, 10% -> 100% of the clips, few-shot"] == pytest.approx(2.9)
     pre = study._pretraining_jobs(cells)
     assert {"tokenizer", "tokenizer_noego_none", "tokenizer_flow_grad1", "tokenizer_grad1", "tokenizer_ego0.1",
             "video_ego0.5"} <= set(pre)
@@ -523,6 +523,15 @@ def test_study_claims_known_answers():
     loaded = {"A": ones, "C": _cell({"a": [1] * 9, "b": [1] * 10})}
     with pytest.raises(ValueError, match="not on the same episodes"):
         study.paired_contrast(loaded, [(1, ["A"], S), (-1, ["C"], S)], 1)
+    # Cells trained from different video experts are refused, unless the claim is about the video
+    # expert; a part only one of them read (LAWA's tokenizer beside Fast-WAM) is no conflict.
+    part = lambda h: {"sha256": h * 64, "path": "p"}
+    loaded = {"L": {**ones, "parents": {"tokenizer": part("t"), "video": part("a")}},
+              "F": {**zeros, "parents": {"video": part("b")}}, "G": {**zeros, "parents": {"video": part("a")}}}
+    with pytest.raises(ValueError, match=r"\['F', 'L'\] were trained from different video checkpoints"):
+        study.paired_contrast(loaded, [(1, ["L"], S), (-1, ["F"], S)], 1)
+    assert study.paired_contrast(loaded, [(1, ["L"], S), (-1, ["F"], S)], 1, about=("video",))["mean"] == 100
+    assert study.paired_contrast(loaded, [(1, ["L"], S), (-1, ["G"], S)], 1)["mean"] == 100
 
 
 def test_study_report_table3_costs(tmp_path):
@@ -545,12 +554,13 @@ def test_study_report_table3_costs(tmp_path):
     assert "stale" not in text and "| gaussian | 25.0 |" not in text  # the groups' tables: study.md's
     assert f"cells, at 1 commit(s), listed in `{tmp_path.name}/study.md`." in text and "at commit(s) c." in md  # the hashes: study.md only
     assert "| lawa | 100% | 50.0 | 75.0 |" in md and "without ego |" not in text
+    assert "## Pre-trained parts: which cells share them" in md and "2 cell(s) made before cells recorded" in md
     # Every ordering that ran is the README's, with its verdict: one seed gives none.
     assert "| Table 4 | ego helps lawa, full | +25.0 [" in text and "| episodes | +4.5 | one seed |" in text
     assert "| Table 3 | unperturbed > gaussian | +50.0 [" in text and "lawa > fast" not in text
     assert "**The answer**: of the paper's" in text and "have run, the rest not run yet: " in text
     readme.write_text("# no block\n")
-    with pytest.raises(ValueError, match="needs one study block"):
+    with pytest.raises(ValueError, match="needs one marked block"):
         study.report(str(tmp_path), "tiny", readme=str(readme))
     assert readme.read_text() == "# no block\n"
     assert study.main(["--budget", "tiny", "--out", str(tmp_path), "--readme", str(readme)]) == 1  # before any job

@@ -243,6 +243,18 @@ def test_model_flags_reach_their_configs_and_run_names():
     assert default_t == tok.TokenizerConfig() and default_w.lambda_latent == wam.WAMConfig.lambda_latent
 
 
+def test_a_policy_that_does_not_fit_the_tokenizers_clips_fails_with_one_line():
+    """The chunk's shape is the tokenizer's: a WAMConfig whose horizon or latent tokens
+    disagree with the clips is named, not silently overwritten."""
+    cfg = train.parse_config([])
+    for field, value in (("horizon", 6), ("latent_tokens", 2)):
+        wrong = dataclasses.replace(cfg, policy=dataclasses.replace(cfg.policy, **{field: value}))
+        with pytest.raises(ValueError, match=f"does not fit the tokenizer's: {field} {value} "):
+            train.model_configs(wrong, [])
+    t, w = train.model_configs(cfg, [])
+    assert w.horizon == t.robot_stride * (t.clip_frames - 1) and w.latent_tokens == t.latent_tokens
+
+
 def test_codebook_size_reaches_the_tokenizer_and_names_its_run():
     """--codebook-size K builds a tokenizer of K codes in runs/tokenizer_kK, where a lawa
     policy of the same K looks for it; the default K keeps runs/tokenizer."""

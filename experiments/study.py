@@ -394,7 +394,7 @@ def claims(tables):
         scale_gain = lambda m: PAPER["table1"][(m, f)] - PAPER["figure5"][(m, f)]
         out.append(("Figure 5", f"lawa, 100% > 10% of the ego clips, {label}",
                     [(1, f5[("lawa", f, 1.0)], S), (-1, f5[("lawa", f, 0.1)], S)], scale_gain("lawa")))
-        out.append(("Figure 5", f"lawa gains more than fast, 10% -> 100% of the clips, {label}",
+        out.append(("Figure 5", f"lawa gains more than fast, ego 10% -> 100%, {label}",
                     [(1, f5[("lawa", f, 1.0)], S), (-1, f5[("lawa", f, 0.1)], S),
                      (-1, f5[("fast", f, 1.0)], S), (1, f5[("fast", f, 0.1)], S)],
                     scale_gain("lawa") - scale_gain("fast")))
@@ -573,11 +573,14 @@ def report(out, budget_name="default", readme=None):
     for n, c in sorted(loaded.items()):
         for kind, parent in (c.get("parents") or {}).items():
             shared.setdefault((kind, parent["sha256"][:12]), []).append(n)
-    section("Pre-trained parts: which cells share them", ["part", "sha256", "cells"],
-            [[k, h, ", ".join(ns)] for (k, h), ns in sorted(shared.items())],
-            f"{len(loaded) - sum(1 for c in loaded.values() if c.get('parents'))} cell(s) made before cells "
+    note = (f"{len(loaded) - sum(1 for c in loaded.values() if c.get('parents'))} cell(s) made before cells "
             f"recorded their parts. A claim's cells share every part but those it is about (Tables 4, 6, "
             f"Figure 5: the tokenizer and video expert).")
+    if shared:
+        section("Pre-trained parts: which cells share them", ["part", "sha256", "cells"],
+                [[k, h, ", ".join(ns)] for (k, h), ns in sorted(shared.items())], note)
+    else:
+        md.append(f"## Pre-trained parts: which cells share them\n\n{note}\n")
     timing_path = os.path.join(out, "timing.json")
     if os.path.exists(timing_path):
         timing = files.read_json(timing_path)

@@ -474,7 +474,7 @@ def test_study_plan_covers_the_papers_comparisons():
     f5 = {claim: paper for table, claim, _, paper in study.claims(tables) if table == "Figure 5"}
     assert f5["lawa, 100% > 10% of the ego clips, full"] == pytest.approx(3.6)
     assert f5["lawa, 100% > 10% of the ego clips, few-shot"] == pytest.approx(4.0)
-    assert f5["lawa gains more than fast, 10% -> 100% of the clips, few-shot"] == pytest.approx(2.9)
+    assert f5["lawa gains more than fast, ego 10% -> 100%, few-shot"] == pytest.approx(2.9)
     pre = study._pretraining_jobs(cells)
     assert {"tokenizer", "tokenizer_noego_none", "tokenizer_flow_grad1", "tokenizer_grad1", "tokenizer_ego0.1",
             "video_ego0.5"} <= set(pre)

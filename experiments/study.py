@@ -472,9 +472,13 @@ def report(out, budget_name="default", readme=None):
         return contrasts[key]
 
     def section(title, header, rows, note=""):
-        md.append(f"## {title}\n\n| " + " | ".join(header) + " |\n|" + "---|" * len(header))
-        md.extend("| " + " | ".join(r) + " |" for r in rows)
-        md.append(("\n" + note if note else "") + "\n")
+        """A titled table (none where no row), then its note."""
+        md.append(f"## {title}\n")
+        if rows:
+            md.append("| " + " | ".join(header) + " |\n|" + "---|" * len(header))
+            md.extend("| " + " | ".join(r) + " |" for r in rows)
+            md.append("")
+        md.append((note + "\n") if note else "")
 
     rows = []
     for m in wam.MODES:
@@ -576,11 +580,8 @@ def report(out, budget_name="default", readme=None):
     note = (f"{len(loaded) - sum(1 for c in loaded.values() if c.get('parents'))} cell(s) made before cells "
             f"recorded their parts. A claim's cells share every part but those it is about (Tables 4, 6, "
             f"Figure 5: the tokenizer and video expert).")
-    if shared:
-        section("Pre-trained parts: which cells share them", ["part", "sha256", "cells"],
-                [[k, h, ", ".join(ns)] for (k, h), ns in sorted(shared.items())], note)
-    else:
-        md.append(f"## Pre-trained parts: which cells share them\n\n{note}\n")
+    rows = [[k, h, ", ".join(ns)] for (k, h), ns in sorted(shared.items())]
+    section("Pre-trained parts: which cells share them", ["part", "sha256", "cells"], rows, note)
     timing_path = os.path.join(out, "timing.json")
     if os.path.exists(timing_path):
         timing = files.read_json(timing_path)

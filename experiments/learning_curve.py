@@ -1,7 +1,8 @@
 """Success against passes over the demos: policies of one mode trained for more or fewer
 samples from the same pre-trained parts, evaluated on the same validation episodes.
 Each point is a runs directory holding <mode>/config.json (its steps and batch) and
-eval/eval_info.json (`python evaluate.py --runs DIR --modes M --split val`). Prints the
+eval/eval_info.json (`python evaluate.py --runs DIR --modes M --split val`), or else an
+eval/intervention_*_info.json, whose unperturbed rows are the same episodes. Prints the
 table (per task, Wilson intervals) and each point against the first, paired on the same
 episodes; writes the plot.
 
@@ -9,6 +10,7 @@ episodes; writes the plot.
       --plot results/figures/learning_curve_lawa.png
 """
 import argparse
+import glob
 import os
 import sys
 
@@ -21,18 +23,21 @@ import stats  # noqa: E402
 
 def point(runs, mode):
     """One curve point: passes over the demos, per-episode records."""
-    cfg_path, info_path = os.path.join(runs, mode, "config.json"), os.path.join(runs, "eval", "eval_info.json")
-    for p in (cfg_path, info_path):
-        if not os.path.exists(p):
-            raise FileNotFoundError(f"{p} is missing: train and evaluate {runs} first")
+    cfg_path = os.path.join(runs, mode, "config.json")
+    infos = [p for p in [os.path.join(runs, "eval", "eval_info.json")]
+             + sorted(glob.glob(os.path.join(runs, "eval", "intervention_*_info.json"))) if os.path.exists(p)]
+    if not os.path.exists(cfg_path) or not infos:
+        missing = cfg_path if not os.path.exists(cfg_path) else os.path.join(runs, "eval", "eval_info.json")
+        raise FileNotFoundError(f"{missing} is missing: train and evaluate {runs} first")
     cfg = files.read_json(cfg_path)
     train = cfg["train"]
     n = cfg.get("demo_frames")
     if not n:
         raise ValueError(f"{cfg_path} records no demo_frames (written by train.py's policy stage): train it again")
-    recs = [r for r in files.read_json(info_path)["per_episode"] if r["mode"] == mode and r["perturbation"] == "none"]
+    recs = [r for r in files.read_json(infos[0])["per_episode"] if r["mode"] == mode and r["perturbation"] == "none"
+            and r.get("intervention", "unperturbed") == "unperturbed"]
     if not recs:
-        raise ValueError(f"{info_path} holds no unperturbed {mode} episodes")
+        raise ValueError(f"{infos[0]} holds no unperturbed {mode} episodes")
     return {"runs": runs, "steps": train["steps"], "passes": train["steps"] * train["batch_size"] / n, "records": recs}
 
 

@@ -381,7 +381,7 @@ def test_hand_off_states_are_what_they_say_and_the_script_reports_them(tiny_runs
 def test_learning_curve_counts_passes_and_pairs_each_point_with_the_first(tmp_path, capsys):
     """experiments/learning_curve.py: passes = steps x batch / demo frames; each point
     against the first on the same episodes (here +50 points on drawer, 0 elsewhere)."""
-    def run(name, steps, drawer):
+    def run(name, steps, drawer, info="eval_info.json", intervention=None):
         (tmp_path / name / "lawa").mkdir(parents=True)
         (tmp_path / name / "eval").mkdir()
         files.write_json(str(tmp_path / name / "lawa" / "config.json"),
@@ -389,13 +389,18 @@ def test_learning_curve_counts_passes_and_pairs_each_point_with_the_first(tmp_pa
                           "demo_frames": 3200})
         recs = [{"mode": "lawa", "task": t, "seed": s, "perturbation": "none",
                  "success": (s % 2 == 0) or (t == "drawer" and drawer)} for t in ("pick_place", "drawer") for s in range(4)]
-        files.write_json(str(tmp_path / name / "eval" / "eval_info.json"), {"per_episode": recs})
+        if intervention:  # an intervention run: its unperturbed rows count, the corrupted ones (all failures) not
+            recs = [dict(r, intervention=i, success=r["success"] and i == "unperturbed")
+                    for r in recs for i in ("unperturbed", intervention)]
+        files.write_json(str(tmp_path / name / "eval" / info), {"per_episode": recs})
         return str(tmp_path / name)
     a, b = run("one", 100, False), run("two", 400, True)
+    c = run("three", 800, True, "intervention_gaussian_info.json", "gaussian")
     png = tmp_path / "curve.png"
-    assert learning_curve.main([a, b, "--plot", str(png)]) == 0
+    assert learning_curve.main([a, b, c, "--plot", str(png)]) == 0
     out = capsys.readouterr().out
     assert f"| {a} | 100 | 1.0 | 50 | 50 | 50.0 [" in out and f"| {b} | 400 | 4.0 | 50 | 100 | 75.0 [" in out
+    assert f"| {c} | 800 | 8.0 | 50 | 100 | 75.0 [" in out
     assert "| +25.0 [" in out and png.exists()
     assert learning_curve.main([str(tmp_path / "missing")]) == 1
 

@@ -217,6 +217,32 @@ def _commit():
         return "unknown"
 
 
+# The files whose code decides a cell's outcome: the benchmark, the demos, the models,
+# their training and the rollouts. Not the study's own report, statistics or plots.
+OUTCOME_FILES = ("xarm_env.py", "scene.py", "experts.py", "egocentric.py", "data.py", "encoders.py", "tokenizer.py",
+                 "wam.py", "trainer.py", "train.py", "batched.py", "evaluate.py", "files.py")
+
+
+def code_version(root=ROOT):
+    """sha256 (12 hex) of OUTCOME_FILES' syntax trees with docstrings dropped: a change
+    of code changes it, a reworded comment or docstring does not, so cells run across
+    sessions compare only where the code that made them is the same."""
+    import ast
+    import hashlib
+    h = hashlib.sha256()
+    for name in OUTCOME_FILES:
+        with open(os.path.join(root, name)) as f:
+            tree = ast.parse(f.read())
+        for node in ast.walk(tree):
+            body = getattr(node, "body", None)
+            if (isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)) and body
+                    and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant)
+                    and isinstance(body[0].value.value, str)):
+                node.body = body[1:] or [ast.Pass()]
+        h.update(name.encode() + ast.dump(tree).encode())
+    return h.hexdigest()[:12]
+
+
 def _cpu():
     """The machine's CPU model (a cell's timings and its float bits belong to it)."""
     try:
@@ -232,7 +258,7 @@ def _evaluate_cell(name, c, cell_evals, b, run, path):
     seed0, tasks, mode = xarm_env.SPLIT_SEEDS[b["split"]], b["tasks"], c["mode"]
     ev = dict(num_envs=b["num_envs"], workers=b["workers"])
     res = {"cell": c, "split": b["split"], "seed0": seed0, "benchmark_version": xarm_env.BENCHMARK_VERSION,
-           "commit": _commit(), "checkpoint_sha256": model.source["sha256"], "parents": model.source["parents"],
+           "commit": _commit(), "code": code_version(), "checkpoint_sha256": model.source["sha256"], "parents": model.source["parents"],
            "cpu": _cpu(), "episodes": b["episodes"]}
     recs = evaluate.evaluate_success({mode: model}, tasks, b["episodes"], seed0, desc=name, **ev)
     res["success"] = outcomes(recs, seed0, b["episodes"])
@@ -297,15 +323,24 @@ def same_parents(cells, names, about=()):
                              f"from one, or compare them only in a claim about the {kind}")
 
 
+def same_code(cells, names):
+    """Refuse a comparison whose cells were made by different code (code_version; a
+    cell made before cells kept it passes)."""
+    versions = {n: c["code"] for n, c in zip(names, cells) if c.get("code")}
+    if len(set(versions.values())) > 1:
+        raise ValueError(f"the cells {sorted(versions)} were made by different code "
+                         f"({', '.join(f'{n}: {v}' for n, v in sorted(versions.items()))}): rerun the older ones")
+
+
 def paired_contrast(loaded, terms, seeds, about=()):
     """A claim's contrast sum_k w_k * success_k (points), each term (w, group, path) a cell
     group (one cell per training seed) read along `path`, paired on the same episodes and
-    trained from the same pre-trained parts (but those the claim is `about`).
+    trained from the same pre-trained parts (but those the claim is `about`) by the same code.
     Over two or more seeds: the seed-level t-interval of the per-seed values; for one, a
     paired bootstrap over its episodes. Each seed's own episode bootstrap rides along
     ("per_seed_ci95"), so a reader sees where one seed disagrees with the others.
     None until every term's cell of some seed exists."""
-    per_seed, per_seed_ci = [], []
+    per_seed, per_seed_ci, used = [], [], []
     for s in range(seeds):
         cols = []
         for w, group, path in terms:
@@ -319,6 +354,7 @@ def paired_contrast(loaded, terms, seeds, about=()):
         if len(cols) < len(terms):
             continue
         same_parents([loaded[g[s]] for _, g, _ in terms], [g[s] for _, g, _ in terms], about)
+        used += [g[s] for _, g, _ in terms]
         keys = list(cols[0][1])
         if any(set(c) != set(keys) for _, c in cols):
             raise ValueError(f"a claim's cells are not on the same episodes: {[g[s] for _, g, _ in terms]}")
@@ -328,6 +364,7 @@ def paired_contrast(loaded, terms, seeds, about=()):
         per_seed_ci.append([float(x) for x in np.percentile(boot, [2.5, 97.5])])
     if not per_seed:
         return None
+    same_code([loaded[n] for n in used], used)  # every seed's cells, not only one seed's
     if len(per_seed) == 1:
         return {"mean": per_seed[0], "ci95": per_seed_ci[0], "per_seed": per_seed, "per_seed_ci95": per_seed_ci,
                 "interval": "episodes (one seed)"}
@@ -577,11 +614,14 @@ def report(out, budget_name="default", readme=None):
     for n, c in sorted(loaded.items()):
         for kind, parent in (c.get("parents") or {}).items():
             shared.setdefault((kind, parent["sha256"][:12]), []).append(n)
+        if c.get("code"):
+            shared.setdefault(("code", c["code"]), []).append(n)
     note = (f"{len(loaded) - sum(1 for c in loaded.values() if c.get('parents'))} cell(s) made before cells "
-            f"recorded their parts. A claim's cells share every part but those it is about (Tables 4, 6, "
-            f"Figure 5: the tokenizer and video expert).")
+            f"recorded their parts and code. A claim's cells share every part but those it is about (Tables 4, 6, "
+            f"Figure 5: the tokenizer and video expert), and the code: `code` hashes the files that decide "
+            f"an outcome (`OUTCOME_FILES`, comments and docstrings left out).")
     rows = [[k, h, ", ".join(ns)] for (k, h), ns in sorted(shared.items())]
-    section("Pre-trained parts: which cells share them", ["part", "sha256", "cells"], rows, note)
+    section("Pre-trained parts and code: which cells share them", ["part", "sha256", "cells"], rows, note)
     timing_path = os.path.join(out, "timing.json")
     if os.path.exists(timing_path):
         timing = files.read_json(timing_path)

@@ -537,6 +537,23 @@ def test_study_claims_known_answers():
         study.paired_contrast(loaded, [(1, ["L"], S), (-1, ["F"], S)], 1)
     assert study.paired_contrast(loaded, [(1, ["L"], S), (-1, ["F"], S)], 1, about=("video",))["mean"] == 100
     assert study.paired_contrast(loaded, [(1, ["L"], S), (-1, ["G"], S)], 1)["mean"] == 100
+    # Cells made by different code are refused, whichever seed they train; the same code passes.
+    loaded = {"A0": {**ones, "code": "x"}, "A1": {**ones, "code": "x"}, "B0": {**zeros, "code": "x"},
+              "B1": {**zeros, "code": "y"}}
+    assert study.paired_contrast(loaded, [(1, ["A0"], S), (-1, ["B0"], S)], 1)["mean"] == 100
+    with pytest.raises(ValueError, match=r"\['A0', 'A1', 'B0', 'B1'\] were made by different code"):
+        study.paired_contrast(loaded, [(1, ["A0", "A1"], S), (-1, ["B0", "B1"], S)], 2)
+
+
+def test_code_version_follows_code_not_comments(tmp_path):
+    """study.code_version: a changed docstring or comment keeps it; a changed line of code does not."""
+    for name in study.OUTCOME_FILES:
+        (tmp_path / name).write_text('"""Doc."""\nX = 1  # one\n\n\ndef f():\n    """Doc."""\n    return X\n')
+    base = study.code_version(str(tmp_path))
+    (tmp_path / "wam.py").write_text('"""Other words."""\nX = 1  # another comment\n\n\ndef f():\n    return X\n')
+    assert study.code_version(str(tmp_path)) == base
+    (tmp_path / "wam.py").write_text('"""Doc."""\nX = 2\n\n\ndef f():\n    return X\n')
+    assert study.code_version(str(tmp_path)) != base
 
 
 def test_study_report_table3_costs(tmp_path):
@@ -559,7 +576,7 @@ def test_study_report_table3_costs(tmp_path):
     assert "stale" not in text and "| gaussian | 25.0 |" not in text  # the groups' tables: study.md's
     assert f"cells, at 1 commit(s), listed in `{tmp_path.name}/study.md`." in text and "at commit(s) c." in md  # the hashes: study.md only
     assert "| lawa | 100% | 50.0 | 75.0 |" in md and "without ego |" not in text
-    assert "## Pre-trained parts: which cells share them" in md and "2 cell(s) made before cells recorded" in md
+    assert "## Pre-trained parts and code: which cells share them" in md and "2 cell(s) made before cells recorded their parts and code" in md
     # Every ordering that ran is the README's, with its verdict: one seed gives none.
     assert "| Table 4 | ego helps lawa, full | +25.0 [" in text and "| episodes | +4.5 | one seed |" in text
     assert "| Table 3 | unperturbed > gaussian | +50.0 [" in text and "lawa > fast" not in text

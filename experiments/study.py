@@ -497,7 +497,11 @@ def report(out, budget_name="default", readme=None):
                 f"{xarm_env.SPLIT_SEEDS[b['split']]:,}. Success in %; a group of training seeds is shown as its mean "
                 f"[95% t-interval over seeds] (per-seed values)")
     md = [f"# {title}\n", made("commit(s) " + (", ".join(commits) or "—")) + "; '—': not run yet.\n"]
-    res = {"budget": b, "cells_done": sorted(loaded), "groups": {}, "claims": []}
+    res = {"budget": b, "cells_done": sorted(loaded), "groups": {}, "claims": [],
+           "archived": [{"folder": os.path.relpath(f, out), "cells": n} for f, n in archived(out)]}
+    if res["archived"]:
+        md.append("Earlier studies, at other defaults and never mixed with this one: " + ", ".join(
+            f"`{a['folder']}/` ({a['cells']} cells)" for a in res["archived"]) + ".\n")
 
     contrasts = {}
 
@@ -632,8 +636,12 @@ def report(out, budget_name="default", readme=None):
                   f"{(tr + ev) / 3600:.2f} h, training {tr / 3600:.2f} h, evaluation {ev / 3600:.2f} h.\n")
     text = "\n".join(md) + "\n"
     if readme:
-        listed = f"{len(commits)} commit(s), listed in `{os.path.basename(os.path.normpath(out))}/study.md`"
-        files.replace_block(readme, README_BEGIN, README_END, _readme_block(f"**{title}.** {made(listed)}.", res))
+        base = os.path.basename(os.path.normpath(out))
+        listed = f"{len(commits)} commit(s), listed in `{base}/study.md`"
+        earlier = "".join(f" Earlier study, other defaults, not mixed in: `{os.path.join(base, a['folder'])}/`."
+                          for a in res["archived"])
+        files.replace_block(readme, README_BEGIN, README_END,
+                            _readme_block(f"**{title}.** {made(listed)}.{earlier}", res))
     files.write_text(os.path.join(out, "study.md"), text)
     files.write_json(os.path.join(out, "study.json"), res)
     _plot(out, res["groups"], tables, group)
@@ -695,6 +703,39 @@ def _plot(out, groups, tables, group):
     files.save_figure(fig, os.path.join(out, "study.png"))
 
 
+# What a study leaves in its --out beside the log: moved together by `--archive`.
+STUDY_OUTPUTS = ("cells", "runs", "timing.json", "study.md", "study.json", "study.png", "figure4_attention.png")
+
+
+def archive(out, label):
+    """Move a finished study's outputs into <out>/archive/<label>/, so that a study at new
+    defaults starts from no cells and no checkpoints (a policy left in runs/ would be
+    resumed as finished) and the report never mixes the two. Returns the folder."""
+    if not label or os.sep in label or label.startswith("."):
+        raise ValueError(f"--archive needs a folder name such as 2026-12-24_previous-defaults, got {label!r}")
+    dest = os.path.join(out, "archive", label)
+    if os.path.exists(dest):
+        raise ValueError(f"{dest} exists already: name another folder")
+    present = [n for n in STUDY_OUTPUTS if os.path.exists(os.path.join(out, n))]
+    if "cells" not in present:
+        raise FileNotFoundError(f"{os.path.join(out, 'cells')} is missing: nothing to archive")
+    os.makedirs(dest)
+    for n in present:
+        os.replace(os.path.join(out, n), os.path.join(dest, n))
+    return dest
+
+
+def archived(out):
+    """The earlier studies under <out>/archive/: (folder, number of cells), oldest name first."""
+    root = os.path.join(out, "archive")
+    found = []
+    for label in sorted(os.listdir(root)) if os.path.isdir(root) else []:
+        cells = os.path.join(root, label, "cells")
+        if os.path.isdir(cells):
+            found.append((os.path.join(root, label), sum(f.endswith(".json") for f in os.listdir(cells))))
+    return found
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description="Train and evaluate every table and figure of the paper.")
     p.add_argument("--budget", default="default", choices=sorted(STUDY_BUDGETS),
@@ -704,6 +745,9 @@ def main(argv=None):
     p.add_argument("--cells", default="", help="comma-separated cells of the plan to run (default: all; see --list)")
     p.add_argument("--list", action="store_true", help="print the plan's cells and what each one feeds, and exit")
     p.add_argument("--report", action="store_true", help="only write the report from the finished cells")
+    p.add_argument("--archive", default="", metavar="NAME",
+                   help="move the finished study (cells, runs, report) into <out>/archive/NAME/ and exit: "
+                        "a study at new defaults starts from none")
     p.add_argument("--allow-dirty", action="store_true", help="run from a tree with uncommitted changes (the cells "
                    "record the commit as <hash>-dirty)")
     p.add_argument("--readme", default=None,
@@ -714,6 +758,9 @@ def main(argv=None):
         a.readme = (os.path.join(ROOT, "README.md") if a.budget == "default"
                     and os.path.abspath(a.out) == os.path.join(ROOT, "results") else "")
     try:
+        if a.archive:
+            print(f"archived into {archive(a.out, a.archive)}")
+            return 0
         if a.readme and not a.list:
             files.text_around_block(a.readme, README_BEGIN, README_END)  # fails now, not after hours of training
         if a.list:

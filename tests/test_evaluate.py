@@ -590,6 +590,29 @@ def test_study_report_table3_costs(tmp_path):
     assert not (tmp_path / "runs").exists()
 
 
+def test_study_archive_moves_a_finished_study_aside_and_the_report_names_it(tmp_path, capsys):
+    """--archive: cells, checkpoints and report move into archive/NAME/ together (a policy
+    left in runs/ would resume as finished); the next report starts from none and names it."""
+    (tmp_path / "cells").mkdir()
+    (tmp_path / "runs" / "lawa_data1_seed0").mkdir(parents=True)
+    (tmp_path / "cells" / "lawa_data1_seed0.json").write_text("{}")
+    (tmp_path / "timing.json").write_text("{}")
+    assert study.main(["--out", str(tmp_path), "--archive", "2026-12-24_old"]) == 0
+    dest = tmp_path / "archive" / "2026-12-24_old"
+    assert (dest / "cells" / "lawa_data1_seed0.json").exists() and (dest / "runs" / "lawa_data1_seed0").is_dir()
+    assert (dest / "timing.json").exists() and not (tmp_path / "cells").exists() and not (tmp_path / "runs").exists()
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# Top\n{study.README_BEGIN}\nold\n{study.README_END}\n")
+    res = study.report(str(tmp_path), "tiny", readme=str(readme))
+    assert res["cells_done"] == [] and res["archived"] == [{"folder": os.path.join("archive", "2026-12-24_old"), "cells": 1}]
+    assert "`archive/2026-12-24_old/` (1 cells)" in (tmp_path / "study.md").read_text()
+    assert f"not mixed in: `{tmp_path.name}/archive/2026-12-24_old/`." in readme.read_text().replace("\n", " ")
+    capsys.readouterr()
+    for bad in ("2026-12-24_old", "../up", "new"):  # taken, a path, nothing left to archive
+        assert study.main(["--out", str(tmp_path), "--archive", bad]) == 1
+        assert capsys.readouterr().err.count("\n") == 1
+
+
 def test_study_refuses_a_tree_with_uncommitted_changes(monkeypatch, tmp_path):
     monkeypatch.setattr(study, "_commit", lambda: "abc1234-dirty")
     with pytest.raises(ValueError, match="uncommitted changes"):

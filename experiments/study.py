@@ -5,6 +5,7 @@ the paper numbers them, at the README's defaults, on the test seeds (Experiments
   python experiments/study.py --list           # its cells, and what each one feeds
   python experiments/study.py --cells lawa_data1_seed0,fast_data1_seed0    # a part of it
   python experiments/study.py --report         # the tables from the cells finished so far
+  python experiments/study.py --archive 2026-12-24_previous-defaults   # move a finished study aside
   python experiments/study.py --budget tiny    # the whole pipeline in a minute (the tests)
 
 Table 1: every mode, few-shot (10% of the demos) and full, three training seeds. Table 2:
@@ -258,8 +259,8 @@ def _evaluate_cell(name, c, cell_evals, b, run, path):
     seed0, tasks, mode = xarm_env.SPLIT_SEEDS[b["split"]], b["tasks"], c["mode"]
     ev = dict(num_envs=b["num_envs"], workers=b["workers"])
     res = {"cell": c, "split": b["split"], "seed0": seed0, "benchmark_version": xarm_env.BENCHMARK_VERSION,
-           "commit": _commit(), "code": code_version(), "checkpoint_sha256": model.source["sha256"], "parents": model.source["parents"],
-           "cpu": _cpu(), "episodes": b["episodes"]}
+           "commit": _commit(), "code": code_version(), "checkpoint_sha256": model.source["sha256"],
+           "parents": model.source["parents"], "cpu": _cpu(), "episodes": b["episodes"]}
     recs = evaluate.evaluate_success({mode: model}, tasks, b["episodes"], seed0, desc=name, **ev)
     res["success"] = outcomes(recs, seed0, b["episodes"])
     if "table3" in cell_evals:
@@ -732,7 +733,8 @@ def archived(out):
     for label in sorted(os.listdir(root)) if os.path.isdir(root) else []:
         cells = os.path.join(root, label, "cells")
         if os.path.isdir(cells):
-            found.append((os.path.join(root, label), sum(f.endswith(".json") for f in os.listdir(cells))))
+            found.append((os.path.join(root, label), sum(f.endswith(".json") and not f.startswith("table5")
+                                                         for f in os.listdir(cells))))
     return found
 
 

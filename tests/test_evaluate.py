@@ -576,7 +576,8 @@ def test_study_report_table3_costs(tmp_path):
     assert "stale" not in text and "| gaussian | 25.0 |" not in text  # the groups' tables: study.md's
     assert f"cells, at 1 commit(s), listed in `{tmp_path.name}/study.md`." in text and "at commit(s) c." in md  # the hashes: study.md only
     assert "| lawa | 100% | 50.0 | 75.0 |" in md and "without ego |" not in text
-    assert "## Pre-trained parts and code: which cells share them" in md and "2 cell(s) made before cells recorded their parts and code" in md
+    assert "## Pre-trained parts and code: which cells share them" in md
+    assert "2 cell(s) made before cells recorded their parts and code" in md
     # Every ordering that ran is the README's, with its verdict: one seed gives none.
     assert "| Table 4 | ego helps lawa, full | +25.0 [" in text and "| episodes | +4.5 | one seed |" in text
     assert "| Table 3 | unperturbed > gaussian | +50.0 [" in text and "lawa > fast" not in text
@@ -604,7 +605,8 @@ def test_study_archive_moves_a_finished_study_aside_and_the_report_names_it(tmp_
     readme = tmp_path / "README.md"
     readme.write_text(f"# Top\n{study.README_BEGIN}\nold\n{study.README_END}\n")
     res = study.report(str(tmp_path), "tiny", readme=str(readme))
-    assert res["cells_done"] == [] and res["archived"] == [{"folder": os.path.join("archive", "2026-12-24_old"), "cells": 1}]
+    assert res["cells_done"] == []
+    assert res["archived"] == [{"folder": os.path.join("archive", "2026-12-24_old"), "cells": 1}]
     assert "`archive/2026-12-24_old/` (1 cells)" in (tmp_path / "study.md").read_text()
     assert f"not mixed in: `{tmp_path.name}/archive/2026-12-24_old/`." in readme.read_text().replace("\n", " ")
     capsys.readouterr()

@@ -89,10 +89,10 @@ def make_config(**settings):
 
 # "default" sizes `train.py --mode lawa` within 30 min on 2 cores: its 3000 policy steps are
 # 2.7 passes over the demos. Success still rises with passes (the README's learning curve: from
-# 2.3 to 4.6 passes, +10.5 points), so "full" trains 4.6, the most the curve has measured. More
+# 2.7 to 8.2 passes, +23 points, every task), so "full" trains 9000 steps, 8.2 passes. More
 # tokenizer steps keep more of the arm's motion in the codes, not measurably more LAWA success.
 DEFAULT_STEPS = {"default": {"tokenizer": 600, "video": 500, "latent": 1000, "policy": 3000},
-                 "full": {"tokenizer": 600, "video": 500, "latent": 1000, "policy": 5000},
+                 "full": {"tokenizer": 600, "video": 500, "latent": 1000, "policy": 9000},
                  "tiny": {"tokenizer": 6, "video": 4, "latent": 4, "policy": 6}}
 # With the residual keypoint stem the policy fits faster at 1e-3 than at 3e-4.
 DEFAULT_LR = {"tokenizer": 1e-3, "video": 1e-3, "latent": 1e-3, "policy": 1e-3}

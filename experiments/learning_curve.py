@@ -23,12 +23,12 @@ import stats  # noqa: E402
 
 def point(runs, mode):
     """One curve point: passes over the demos, per-episode records."""
-    cfg_path = os.path.join(runs, mode, "config.json")
-    infos = [p for p in [os.path.join(runs, "eval", "eval_info.json")]
-             + sorted(glob.glob(os.path.join(runs, "eval", "intervention_*_info.json"))) if os.path.exists(p)]
-    if not os.path.exists(cfg_path) or not infos:
-        missing = cfg_path if not os.path.exists(cfg_path) else os.path.join(runs, "eval", "eval_info.json")
-        raise FileNotFoundError(f"{missing} is missing: train and evaluate {runs} first")
+    cfg_path, info_path = os.path.join(runs, mode, "config.json"), os.path.join(runs, "eval", "eval_info.json")
+    infos = [p for p in [info_path] + sorted(glob.glob(os.path.join(runs, "eval", "intervention_*_info.json")))
+             if os.path.exists(p)]
+    for p, found in ((cfg_path, os.path.exists(cfg_path)), (info_path, bool(infos))):
+        if not found:
+            raise FileNotFoundError(f"{p} is missing: train and evaluate {runs} first")
     cfg = files.read_json(cfg_path)
     train = cfg["train"]
     n = cfg.get("demo_frames")

@@ -309,28 +309,30 @@ def episodes(cell, path):
     return out
 
 
+def _refuse_mixed(values, what, fix):
+    """Raise where the named cells' values (name -> hash) are not all one."""
+    if len(set(values.values())) > 1:
+        raise ValueError(f"the cells {sorted(values)} were {what} "
+                         f"({', '.join(f'{n}: {v[:12]}' for n, v in sorted(values.items()))}): {fix}")
+
+
 def same_parents(cells, names, about=()):
     """Refuse a comparison whose cells were trained from different pre-trained parts
     (tokenizer, video or latent checkpoints, by hash), unless the claim is about that
     part (`about`: Table 4 compares video and tokenizer pre-trained with and without
     the egocentric clips). A cell without the record (made before cells kept it) passes."""
     for kind in ("tokenizer", "video", "latent"):
-        if kind in about:
-            continue
-        hashes = {n: c["parents"][kind]["sha256"] for n, c in zip(names, cells) if kind in (c.get("parents") or {})}
-        if len(set(hashes.values())) > 1:
-            raise ValueError(f"the cells {sorted(hashes)} were trained from different {kind} checkpoints "
-                             f"({', '.join(f'{n}: {h[:12]}' for n, h in sorted(hashes.items()))}): retrain them "
-                             f"from one, or compare them only in a claim about the {kind}")
+        if kind not in about:
+            _refuse_mixed({n: c["parents"][kind]["sha256"] for n, c in zip(names, cells)
+                           if kind in (c.get("parents") or {})}, f"trained from different {kind} checkpoints",
+                          f"retrain them from one, or compare them only in a claim about the {kind}")
 
 
 def same_code(cells, names):
     """Refuse a comparison whose cells were made by different code (code_version; a
     cell made before cells kept it passes)."""
-    versions = {n: c["code"] for n, c in zip(names, cells) if c.get("code")}
-    if len(set(versions.values())) > 1:
-        raise ValueError(f"the cells {sorted(versions)} were made by different code "
-                         f"({', '.join(f'{n}: {v}' for n, v in sorted(versions.items()))}): rerun the older ones")
+    _refuse_mixed({n: c["code"] for n, c in zip(names, cells) if c.get("code")}, "made by different code",
+                  "rerun the older ones")
 
 
 def paired_contrast(loaded, terms, seeds, about=()):

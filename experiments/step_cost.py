@@ -5,6 +5,8 @@ on its own from the demos in data/robot, if present.
 
   python experiments/step_cost.py --mode lawa                    # today's defaults
   python experiments/step_cost.py --mode lawa --stem-widths 16,32,64 --video-share 0.25
+  python experiments/step_cost.py --mode lawa --cached-stems     # what a frozen, cached o_t encoder would leave
+  OMP_NUM_THREADS=1 python experiments/step_cost.py --mode lawa  # one thread (two such jobs side by side)
 """
 import argparse
 import dataclasses
@@ -33,6 +35,20 @@ def synthetic_batch(cfg, B, gen):
             "latent_valid": torch.ones(B, F_, dtype=torch.bool),
             "action": torch.rand(B, cfg.horizon, cfg.action_dim, generator=gen) * 2 - 1,
             "action_valid": torch.ones(B, cfg.horizon, dtype=torch.bool)}
+
+
+class CachedStem(torch.nn.Module):
+    """A stem replaced by its outputs on one batch, held fixed: the step of a policy whose
+    observation encoder is frozen and computed once per demo frame (no convolutions, no
+    gradient through them). An upper bound on that lever's saving: the cache's lookup is free."""
+
+    def __init__(self, stem, images):
+        super().__init__()
+        with torch.no_grad():
+            self.out = stem(images)
+
+    def forward(self, x, lang=None):
+        return self.out
 
 
 def forward_gflop(model, batch):
@@ -83,6 +99,8 @@ def main(argv=None):
     p.add_argument("--steps", type=int, default=10, help="timed steps (after 3 of warm-up)")
     p.add_argument("--stem-widths", default="", help="e.g. 16,32,64 (default: WAMConfig's)")
     p.add_argument("--video-share", type=float, default=None, help="WAMConfig.video_share (default: its default)")
+    p.add_argument("--cached-stems", action="store_true",
+                   help="the observation stems replaced by fixed outputs (a frozen, cached encoder's step)")
     p.add_argument("--data", action="store_true", help="also time the data pipeline on data/robot")
     p.add_argument("--compile", action="store_true", help="torch.compile the model (the compile is in the warm-up)")
     a = p.parse_args(argv)
@@ -100,10 +118,14 @@ def main(argv=None):
     model = wam.WorldActionModel(wcfg).train()
     nhwc = train.channels_last(model)
     batch = nhwc(synthetic_batch(wcfg, a.batch_size, torch.Generator().manual_seed(0)))
+    if a.cached_stems:
+        model.video_obs_stem = torch.nn.ModuleDict({c: CachedStem(model.video_obs_stem[c], batch[c])
+                                                    for c in ("base", "wrist")})
     gflop = forward_gflop(model, batch)
     ms = step_ms(torch.compile(model) if a.compile else model, batch, a.steps)
     dms = data_ms(wcfg, a.batch_size) if a.data else None
-    print(f"mode {a.mode}  batch {a.batch_size}  stem {tuple(wcfg.stem_widths)}  video_share {wcfg.video_share:g}  "
+    print(f"mode {a.mode}  batch {a.batch_size}  stem {tuple(wcfg.stem_widths)}{' cached' * a.cached_stems}  "
+          f"video_share {wcfg.video_share:g}  "
           f"threads {torch.get_num_threads()}")
     print(f"forward GFLOP {gflop:.2f}  step {ms:.1f} ms ({1000 / ms:.2f} steps/s)"
           + ("" if dms is None else f"  data {dms:.1f} ms per batch"))

@@ -7,6 +7,7 @@ the paper numbers them, at the README's defaults, on the test seeds (Experiments
   python experiments/study.py --report         # the tables from the cells finished so far
   python experiments/study.py --archive 2026-12-24_previous-defaults   # move a finished study aside
   python experiments/study.py --budget tiny    # the whole pipeline in a minute (the tests)
+  python experiments/study.py --budget full --jobs 2    # at --preset full, two cells at once (one thread each)
 
 Table 1: every mode, few-shot (10% of the demos) and full, three training seeds. Table 2:
 seven perturbations at severity 1 and 0.5. Table 3: Gaussian, shuffle and the oracle on
@@ -23,12 +24,14 @@ test episodes with one word of VERDICTS.
 """
 import argparse
 import os
+import signal
 import subprocess
 import sys
 import textwrap
 import time
 
 import numpy as np
+import torch
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # the repository root
 sys.path.insert(0, ROOT)
@@ -43,11 +46,14 @@ from experiments import figure4, latency  # noqa: E402
 from experiments.paper import FEW_SHOT, PAPER  # noqa: E402
 
 # The study's budgets. "default" is the README's: train.py's default steps (the preset's),
-# 50 test episodes per task, Table 2 at 20; "tiny" is for the tests.
+# 50 test episodes per task, Table 2 at 20; "full" the same at train.py's --preset full (the
+# passes the learning curve asks for); "tiny" is for the tests.
+_DEFAULT_BUDGET = dict(preset="default", seeds=(0, 1, 2), ablation_seeds=(0,), tasks=xarm_env.TASKS, split="test",
+                       episodes=50, perturb_episodes=20, severities=(1.0, 0.5), latency_chunks=30,
+                       latency_batches=(1, batched.NUM_ENVS), num_envs=batched.NUM_ENVS, workers=batched.WORKERS)
 STUDY_BUDGETS = {
-    "default": dict(preset="default", seeds=(0, 1, 2), ablation_seeds=(0,), tasks=xarm_env.TASKS, split="test",
-                    episodes=50, perturb_episodes=20, severities=(1.0, 0.5), latency_chunks=30,
-                    latency_batches=(1, batched.NUM_ENVS), num_envs=batched.NUM_ENVS, workers=batched.WORKERS),
+    "default": _DEFAULT_BUDGET,
+    "full": dict(_DEFAULT_BUDGET, preset="full"),
     # Envs stepped in-process (workers 0): a worker's start costs more than a 1-episode cell.
     "tiny": dict(preset="tiny", seeds=(0, 1), ablation_seeds=(0,), tasks=("drawer",), split="test", episodes=1,
                  perturb_episodes=1, severities=(1.0,), latency_chunks=3, latency_batches=(1,),
@@ -122,10 +128,14 @@ TRAIN_S = {"tokenizer": 270, "video": 175, "fast": 1100, "joint": 1150, "lawa": 
 EPISODE_S, ORACLE_EPISODE_S = 1.5, 4.0
 
 
-def study(out, budget_name="default", data="data", only=None, readme=None, allow_dirty=False):
+def study(out, budget_name="default", data="data", only=None, readme=None, allow_dirty=False, jobs=1,
+          worker=False):
     """Train and evaluate every cell (or those named in `only`) and the latency table,
     then write the report. Finished jobs are skipped, so a rerun resumes. Cells come
-    from a committed tree only (unless allow_dirty), so that each names its code."""
+    from a committed tree only (unless allow_dirty), so that each names its code.
+    jobs > 1: the pre-training first, then that many cells at once, each in a child
+    process of one thread (_parallel); the latency table last, alone. worker: one such
+    child (its cells' jobs only: no latency, no report)."""
     b = STUDY_BUDGETS[budget_name]
     cells, tables, evals = study_plan(b["seeds"], b["ablation_seeds"])
     if only:
@@ -141,31 +151,60 @@ def study(out, budget_name="default", data="data", only=None, readme=None, allow
     common = {"preset": b["preset"], "runs": runs, "data": data}
     n_task = len(b["tasks"])
     todo = {n: c for n, c in cells.items() if not os.path.exists(os.path.join(cell_dir, n + ".json"))}
-    jobs = []  # (name, estimated seconds, function)
+    pre, cell_jobs = [], []  # (name, estimated seconds, function)
     scale = lambda stage: train.DEFAULT_STEPS[b["preset"]][stage] / train.DEFAULT_STEPS["default"][stage]
     for name, j in _pretraining_jobs(todo).items():
-        jobs.append((f"pretrain {name}", TRAIN_S[j["stage"]] * scale(j["stage"]),
-                     lambda j=j: _train({**common, **j})))
+        pre.append((f"pretrain {name}", TRAIN_S[j["stage"]] * scale(j["stage"]),
+                    lambda j=j: _train({**common, **j})))
     for name, c in todo.items():
         path, run = os.path.join(cell_dir, name + ".json"), os.path.join(runs, name)
         est = n_task * b["episodes"] * EPISODE_S
         est += n_task * b["episodes"] * (2 * EPISODE_S + ORACLE_EPISODE_S) * ("table3" in evals[name])
         est += n_task * b["perturb_episodes"] * len(xarm_env.PERTURBATIONS) * len(b["severities"]) * EPISODE_S * (
             "table2" in evals[name])
-        jobs.append((f"train {name}", TRAIN_S[c["mode"]] * scale("policy"),
-                     lambda c=c, run=run: _train({**common, **c, "stage": "policy", "out": run})))
-        jobs.append((f"eval {name}", est, lambda name=name, c=c, run=run, path=path: _evaluate_cell(
+        cell_jobs.append((f"train {name}", TRAIN_S[c["mode"]] * scale("policy"),
+                          lambda c=c, run=run: _train({**common, **c, "stage": "policy", "out": run})))
+        cell_jobs.append((f"eval {name}", est, lambda name=name, c=c, run=run, path=path: _evaluate_cell(
             name, c, evals[name], b, run, path)))
     latency_path = os.path.join(cell_dir, "table5_latency.json")
-    if not os.path.exists(latency_path):
-        jobs.append(("eval latency", 60, lambda: files.write_json(latency_path, _latency(b))))
-    # Seconds per job, summed over every run of the command (a resumed job adds its new
-    # time), so the study's cost is known however often it was interrupted.
+    last = [] if worker or os.path.exists(latency_path) else [
+        ("eval latency", 60, lambda: files.write_json(latency_path, _latency(b)))]
     timing_path = os.path.join(out, "timing.json")
-    timing = files.read_json(timing_path) if os.path.exists(timing_path) else {}
+    at_once = min(jobs, max(1, len(todo)))
+    est = sum(e for _, e, _ in pre + last) + sum(e for _, e, _ in cell_jobs) / at_once
+    print(f"study ({budget_name}): {len(cells)} cells, {len(pre + cell_jobs + last)} jobs to run, estimated "
+          f"{est / 3600:.1f} h on 2 cores{f', {at_once} cells at once' if at_once > 1 else ''}; results in {out}/",
+          file=sys.stderr)
+    t0 = time.time()
+    if at_once > 1 and not worker:
+        rc = (_run_jobs(pre, timing_path) or _parallel(list(todo), at_once, out, budget_name, data, allow_dirty)
+              or _run_jobs(last, timing_path))
+    else:
+        rc = _run_jobs(pre + cell_jobs + last, timing_path)
+    if not worker:  # the command's own wall-clock: with cells at once, less than its jobs' sum
+        _add_timing(timing_path, {"elapsed": time.time() - t0})
+    if rc or worker:
+        return rc
+    report(out, budget_name, readme)
+    return 0
+
+
+def _add_timing(path, seconds):
+    """Add {job: seconds} to timing.json, summed over every run of the command (a resumed job
+    adds its new time), so the study's cost is known however often it was interrupted. Under
+    a lock: cells run at once write it from several processes."""
+    import fcntl
+    with open(path + ".lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        timing = files.read_json(path) if os.path.exists(path) else {}
+        for k, v in seconds.items():
+            timing[k] = round(timing.get(k, 0.0) + v, 1)
+        files.write_json(path, timing)
+
+
+def _run_jobs(jobs, timing_path):
+    """Run (name, estimated seconds, function) jobs in order: 0, or 130 once one is interrupted."""
     remaining, ran_est, ran_s, t0 = sum(e for _, e, _ in jobs), 0.0, 0.0, time.time()
-    print(f"study ({budget_name}): {len(cells)} cells, {len(jobs)} jobs to run, estimated {remaining / 3600:.1f} h "
-          f"on 2 cores; results in {out}/", file=sys.stderr)
     for i, (name, est, fn) in enumerate(jobs):
         t = time.time()
         try:
@@ -174,8 +213,7 @@ def study(out, budget_name="default", data="data", only=None, readme=None, allow
             result = "interrupted"
         interrupted, dt, remaining = result == "interrupted", time.time() - t, remaining - est
         if result != "found":  # a job found finished took no time and says nothing about speed
-            timing[name] = round(timing.get(name, 0.0) + dt, 1)
-            files.write_json(timing_path, timing)
+            _add_timing(timing_path, {name: dt})
             ran_est, ran_s = ran_est + est, ran_s + dt
         if interrupted:
             print(f"study interrupted at {name}; rerun the same command to resume", file=sys.stderr)
@@ -183,7 +221,49 @@ def study(out, budget_name="default", data="data", only=None, readme=None, allow
         eta = remaining * (ran_s / ran_est if ran_est else 1.0)
         print(f"[study {i + 1}/{len(jobs)}] {name}: {dt:.0f} s; elapsed {(time.time() - t0) / 60:.1f} min, "
               f"ETA {eta / 60:.1f} min", file=sys.stderr)
-    report(out, budget_name, readme)
+    return 0
+
+
+def _parallel(names, n, out, budget_name, data, allow_dirty):
+    """The cells `names`, n at a time, each trained and evaluated by a child `study.py --worker
+    --cells NAME` of one thread (OMP_NUM_THREADS=1), its output in <out>/logs/NAME.log: the
+    joint layers' small matrix products use a second thread poorly, so two one-thread jobs
+    do more steps per second between them than one job of two threads. 0 when every cell
+    finished, 130 if interrupted, 1 if a cell failed (the others run on)."""
+    os.makedirs(os.path.join(out, "logs"), exist_ok=True)
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    waiting, running, failed, t0 = list(names), {}, [], time.time()
+    old_term = signal.signal(signal.SIGTERM, signal.default_int_handler)  # a stop by SIGTERM stops the children too
+    try:
+        while waiting or running:
+            while waiting and len(running) < n:
+                name = waiting.pop(0)
+                cmd = [sys.executable, os.path.abspath(__file__), "--worker", "--budget", budget_name, "--out", out,
+                       "--data", data, "--cells", name, "--readme", ""] + (["--allow-dirty"] if allow_dirty else [])
+                log = open(os.path.join(out, "logs", name + ".log"), "w")
+                running[name] = (subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT), log)
+                print(f"[study] started {name} (log: {log.name})", file=sys.stderr)
+            time.sleep(1)
+            for name, (proc, log) in list(running.items()):
+                if proc.poll() is None:
+                    continue
+                log.close()
+                del running[name]
+                failed += [name] if proc.returncode else []
+                print(f"[study] {name} {'failed (see its log)' if proc.returncode else 'done'}; elapsed "
+                      f"{(time.time() - t0) / 60:.1f} min, {len(waiting) + len(running)} cell(s) left", file=sys.stderr)
+    except KeyboardInterrupt:  # a child checkpoints on the signal (a stopped evaluation writes no cell)
+        for proc, log in running.values():
+            proc.terminate()
+            proc.wait()
+            log.close()
+        print("study interrupted; rerun the same command to resume", file=sys.stderr)
+        return 130
+    finally:
+        signal.signal(signal.SIGTERM, old_term)
+    if failed:
+        print(f"error: cell(s) {', '.join(failed)} failed: see {os.path.join(out, 'logs')}/", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -260,7 +340,8 @@ def _evaluate_cell(name, c, cell_evals, b, run, path):
     ev = dict(num_envs=b["num_envs"], workers=b["workers"])
     res = {"cell": c, "split": b["split"], "seed0": seed0, "benchmark_version": xarm_env.BENCHMARK_VERSION,
            "commit": _commit(), "code": code_version(), "checkpoint_sha256": model.source["sha256"],
-           "parents": model.source["parents"], "cpu": _cpu(), "episodes": b["episodes"]}
+           "parents": model.source["parents"], "cpu": _cpu(), "threads": torch.get_num_threads(),
+           "episodes": b["episodes"]}
     recs = evaluate.evaluate_success({mode: model}, tasks, b["episodes"], seed0, desc=name, **ev)
     res["success"] = outcomes(recs, seed0, b["episodes"])
     if "table3" in cell_evals:
@@ -635,8 +716,12 @@ def report(out, budget_name="default", readme=None):
         tr = sum(v for k, v in timing.items() if k.startswith(("pretrain ", "train ")))
         ev = sum(v for k, v in timing.items() if k.startswith("eval "))
         res["timing_h"] = {"train": tr / 3600, "eval": ev / 3600}
+        elapsed = ""
+        if "elapsed" in timing:  # with cells at once (--jobs), less than the jobs' sum
+            res["timing_h"]["elapsed"] = timing["elapsed"] / 3600
+            elapsed = f"; the commands' own wall-clock {timing['elapsed'] / 3600:.2f} h"
         md.append(f"Wall-clock of the study's jobs (`timing.json`, summed over every run of the command): "
-                  f"{(tr + ev) / 3600:.2f} h, training {tr / 3600:.2f} h, evaluation {ev / 3600:.2f} h.\n")
+                  f"{(tr + ev) / 3600:.2f} h, training {tr / 3600:.2f} h, evaluation {ev / 3600:.2f} h{elapsed}.\n")
     text = "\n".join(md) + "\n"
     if readme:
         base = os.path.basename(os.path.normpath(out))
@@ -662,7 +747,8 @@ def _readme_block(header, res):
     if "timing_h" in res:
         t = res["timing_h"]
         header += (f" Wall-clock of its jobs: {t['train'] + t['eval']:.2f} h (training {t['train']:.2f} h, "
-                   f"evaluation {t['eval']:.2f} h).")
+                   f"evaluation {t['eval']:.2f} h)" + (f"; the commands' own {t['elapsed']:.2f} h (cells at once)."
+                                                         if "elapsed" in t else "."))
     lines = textwrap.wrap(header, 100, break_on_hyphens=False)
     run = [c for c in res["claims"] if "mean" in c]
     if run:
@@ -743,7 +829,8 @@ def archived(out):
 def main(argv=None):
     p = argparse.ArgumentParser(description="Train and evaluate every table and figure of the paper.")
     p.add_argument("--budget", default="default", choices=sorted(STUDY_BUDGETS),
-                   help="default: the README's defaults on the test seeds; tiny: the tests'")
+                   help="default: the README's defaults on the test seeds; full: the same at train.py's "
+                        "--preset full; tiny: the tests'")
     p.add_argument("--out", default="results", help="output directory (runs/, cells/, study.md, study.json)")
     p.add_argument("--data", default="data", help="data root (collected there when missing)")
     p.add_argument("--cells", default="", help="comma-separated cells of the plan to run (default: all; see --list)")
@@ -752,14 +839,17 @@ def main(argv=None):
     p.add_argument("--archive", default="", metavar="NAME",
                    help="move the finished study (cells, runs, report) into <out>/archive/NAME/ and exit: "
                         "a study at new defaults starts from none")
+    p.add_argument("--jobs", type=int, default=1, help="cells trained and evaluated at once, each in a process of "
+                   "one thread (2 on 2 cores: more steps per second between them than one job of two threads)")
+    p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)  # a child of --jobs: its cells only
     p.add_argument("--allow-dirty", action="store_true", help="run from a tree with uncommitted changes (the cells "
                    "record the commit as <hash>-dirty)")
     p.add_argument("--readme", default=None,
                    help="README whose study block the report rewrites ('' for none; default: the repository's "
-                        "README.md when --budget default writes to the repository's results/)")
+                        "README.md when a budget other than tiny writes to the repository's results/)")
     a = p.parse_args(argv)
     if a.readme is None:
-        a.readme = (os.path.join(ROOT, "README.md") if a.budget == "default"
+        a.readme = (os.path.join(ROOT, "README.md") if a.budget != "tiny"
                     and os.path.abspath(a.out) == os.path.join(ROOT, "results") else "")
     try:
         if a.archive:
@@ -778,7 +868,10 @@ def main(argv=None):
         if a.report:
             report(a.out, a.budget, a.readme)
             return 0
-        return study(a.out, a.budget, a.data, [c for c in a.cells.split(",") if c], a.readme, a.allow_dirty)
+        if a.jobs < 1:
+            raise ValueError(f"--jobs must be >= 1, got {a.jobs}")
+        return study(a.out, a.budget, a.data, [c for c in a.cells.split(",") if c], a.readme, a.allow_dirty,
+                     a.jobs, a.worker)
     except (FileNotFoundError, ValueError, RuntimeError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 1

@@ -711,3 +711,35 @@ def test_tower_stage_is_recorded_and_tabled():
     recs = [{"mode": "lawa", "task": "tower", "success": False, "close_xy_mm": 5.0, "moved_mm": 30.0, "stage": s}
             for s in (1, 0, 0, 0)]
     assert "lawa 25%" in evaluate.table(recs, "Success")
+
+
+def test_study_runs_cells_at_once_in_one_thread_processes(tiny_data, tiny_runs, tmp_path):
+    """--jobs 2: the pre-training found, two cells trained and evaluated by children of one
+    thread each, every job's time in timing.json (written from both under a lock), the
+    latency table and the report after them, by the parent alone."""
+    (tmp_path / "runs").mkdir()
+    (tmp_path / "runs" / "video").symlink_to(tiny_runs / "video")  # the study's pre-training, finished
+    names = ["fast_data1_seed1", f"fast_data{study.FEW_SHOT:g}_seed1"]
+    assert study.main(["--budget", "tiny", "--out", str(tmp_path), "--data", str(tiny_data), "--cells",
+                       ",".join(names), "--jobs", "2", "--allow-dirty", "--readme", ""]) == 0
+    timing = json.load(open(tmp_path / "timing.json"))
+    for n in names:
+        cell = json.load(open(tmp_path / "cells" / f"{n}.json"))
+        assert cell["threads"] == 1 and cell["success"]["drawer"] in ([0], [1])
+        assert timing[f"train {n}"] > 0 and timing[f"eval {n}"] > 0 and (tmp_path / "logs" / f"{n}.log").exists()
+    assert (tmp_path / "cells" / "table5_latency.json").exists() and (tmp_path / "study.md").exists()
+    assert timing["elapsed"] > 0 and not any(k.startswith("pretrain") for k in timing)
+    assert study.main(["--budget", "tiny", "--out", str(tmp_path), "--jobs", "0", "--readme", ""]) == 1
+
+
+def test_step_cost_with_cached_stems_counts_no_convolution(capsys):
+    """step_cost.py --cached-stems: the stems' outputs held fixed, so the forward's FLOPs drop
+    by the stems' share and the step still trains the rest."""
+    from experiments import step_cost
+    gflop = {}
+    for flags in ([], ["--cached-stems"]):
+        step_cost.main(["--mode", "fast", "--batch-size", "2", "--steps", "1"] + flags)
+        line = capsys.readouterr().out
+        gflop[bool(flags)] = float(line.split("forward GFLOP ")[1].split()[0])
+        assert ("cached" in line) == bool(flags)
+    assert 0 < gflop[True] < gflop[False]

@@ -194,12 +194,15 @@ def _add_timing(path, seconds):
     adds its new time), so the study's cost is known however often it was interrupted. Under
     a lock: cells run at once write it from several processes."""
     import fcntl
-    with open(path + ".lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
+    folder = os.open(os.path.dirname(os.path.abspath(path)), os.O_RDONLY)  # the lock: on the folder, no file left
+    try:
+        fcntl.flock(folder, fcntl.LOCK_EX)
         timing = files.read_json(path) if os.path.exists(path) else {}
         for k, v in seconds.items():
             timing[k] = round(timing.get(k, 0.0) + v, 1)
         files.write_json(path, timing)
+    finally:
+        os.close(folder)  # closing releases the lock
 
 
 def _run_jobs(jobs, timing_path):
@@ -793,7 +796,8 @@ def _plot(out, groups, tables, group):
 
 
 # What a study leaves in its --out beside the log: moved together by `--archive`.
-STUDY_OUTPUTS = ("cells", "runs", "timing.json", "study.md", "study.json", "study.png", "figure4_attention.png")
+STUDY_OUTPUTS = ("cells", "runs", "logs", "timing.json", "study.md", "study.json", "study.png",
+                 "figure4_attention.png")
 
 
 def archive(out, label):

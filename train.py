@@ -88,8 +88,8 @@ def make_config(**settings):
 
 
 # "default" sizes `train.py --mode lawa` within 30 min on 2 cores: its 3000 policy steps are
-# 2.7 passes over the demos. Success still rises with passes (the README's learning curve: from
-# 2.7 to 8.2 passes +23 points, every task gaining, at one seed), so "full" trains 9000 steps. More
+# 2.7 passes over the demos. "full" trains 9000 steps (8.2 passes): +23 points for LAWA at seed 0
+# and +21 for Fast-WAM, but -1.5 for LAWA at seed 1 (the README): unsettled over seeds. More
 # tokenizer steps keep more of the arm's motion in the codes, not measurably more LAWA success.
 DEFAULT_STEPS = {"default": {"tokenizer": 600, "video": 500, "latent": 1000, "policy": 3000},
                  "full": {"tokenizer": 600, "video": 500, "latent": 1000, "policy": 9000},
